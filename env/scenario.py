@@ -1,0 +1,252 @@
+"""The scenario: every parameter of SPEC.md's table, loaded from YAML and validated.
+
+A `Scenario` is frozen: the environment, the evaluator and the solver all read the same one.
+Bad input raises `ScenarioError`, whose message names the key, the value and what is allowed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+
+class ScenarioError(ValueError):
+    """A scenario file or value that breaks SPEC.md's contract."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Scenario:
+    """System parameters; defaults are the paper's Table 2 and Section 6.1 (SPEC.md)."""
+
+    num_uavs: int = 4
+    num_users: int = 5
+    area: float = 2000.0
+    height: float = 100.0
+    speed: float = 10.0
+    slot: float = 10.0
+    horizon: int = 150
+    min_distance: float = 5.0
+    bandwidth: float = 10e6
+    rho0_db: float = -50.0
+    noise_dbm_hz: float = -169.0
+    p_max: float = 0.2
+    power_levels: int = 5
+    sense_range: float = 500.0
+    reward_scale: float = 1e-9
+    collision_penalty: float = -1.0
+    seed: int = 0
+    hover_action: bool = False
+    # Explicit layout; when absent, `layout()` draws it from `seed`.
+    uav_start: tuple[tuple[float, float], ...] | None = None
+    user_positions: tuple[tuple[float, float], ...] | None = None
+
+    def __post_init__(self) -> None:
+        _validate(self)
+
+    # Derived quantities (SPEC.md "Physics of one slot").
+    @property
+    def rho0(self) -> float:
+        """Channel gain at the 1 m reference distance, linear."""
+        return 10.0 ** (self.rho0_db / 10.0)
+
+    @property
+    def noise_power(self) -> float:
+        """N = N0 B in watts (N0 given in dBm/Hz)."""
+        return 10.0 ** (self.noise_dbm_hz / 10.0) * 1e-3 * self.bandwidth
+
+    @property
+    def step_length(self) -> float:
+        """V tau: the distance a UAV flies in one slot (m)."""
+        return self.speed * self.slot
+
+    @property
+    def power_values(self) -> np.ndarray:
+        """The b power levels {0, Pmax/(b-1), ..., Pmax} in W."""
+        return np.linspace(0.0, self.p_max, self.power_levels)
+
+    @property
+    def throughput_norm(self) -> float:
+        """B tau log2(1 + Pmax rho0 / (N H^2)): the observation scale of average throughputs."""
+        snr = self.p_max * self.rho0 / (self.noise_power * self.height**2)
+        return self.bandwidth * self.slot * math.log2(1.0 + snr)
+
+    def layout(self) -> tuple[np.ndarray, np.ndarray]:
+        """UAV starts [U,2] and GU positions [M,2] of this scenario.
+
+        Explicit positions win; otherwise both are drawn uniformly in the area from `seed`
+        (UAV starts redrawn until every pair is at least `min_distance` apart).
+        """
+        rng = np.random.default_rng(self.seed)
+        uav = rng.uniform(0.0, self.area, (self.num_uavs, 2))
+        while _closest_pair(uav) < self.min_distance:
+            uav = rng.uniform(0.0, self.area, (self.num_uavs, 2))
+        users = rng.uniform(0.0, self.area, (self.num_users, 2))
+        if self.uav_start is not None:
+            uav = np.asarray(self.uav_start, dtype=float)
+        if self.user_positions is not None:
+            users = np.asarray(self.user_positions, dtype=float)
+        return uav, users
+
+    def with_layout(self, uav_start: Any, user_positions: Any) -> Scenario:
+        """The same scenario with an explicit layout (e.g. one episode of a batched env)."""
+        return dataclasses.replace(
+            self,
+            uav_start=_as_points(uav_start),
+            user_positions=_as_points(user_positions),
+        )
+
+    def replace(self, **changes: Any) -> Scenario:
+        """A validated copy with some keys changed (same rules as the YAML loader)."""
+        return from_dict({**to_dict(self), **changes})
+
+
+_FIELDS = {f.name: f for f in dataclasses.fields(Scenario)}
+_INT_KEYS = {"num_uavs", "num_users", "horizon", "power_levels", "seed"}
+_BOOL_KEYS = {"hover_action"}
+_POSITION_KEYS = {"uav_start", "user_positions"}
+_POSITIVE = {"area", "height", "speed", "slot", "bandwidth", "p_max"}
+_NON_NEGATIVE = {"sense_range", "min_distance", "seed"}
+_AT_LEAST = {"num_uavs": 1, "num_users": 1, "horizon": 1, "power_levels": 2}
+
+
+def _closest_pair(points: np.ndarray) -> float:
+    if len(points) < 2:
+        return math.inf
+    diff = points[:, None, :] - points[None, :, :]
+    dist = np.sqrt((diff**2).sum(-1))
+    return float(dist[np.triu_indices(len(points), 1)].min())
+
+
+def _as_points(value: Any) -> tuple[tuple[float, float], ...]:
+    array = np.asarray(value, dtype=float)
+    return tuple((float(x), float(y)) for x, y in array.reshape(-1, 2))
+
+
+def _check_type(key: str, value: Any) -> Any:
+    """Coerce a YAML value to its field's type, or raise naming the key."""
+    if key in _BOOL_KEYS:
+        if not isinstance(value, bool):
+            raise ScenarioError(f"{key}: expected true or false, got {value!r}")
+        return value
+    if isinstance(value, bool):
+        raise ScenarioError(f"{key}: expected a number, got {value!r}")
+    if key in _INT_KEYS:
+        if isinstance(value, float) and value.is_integer():
+            value = int(value)
+        if not isinstance(value, int):
+            raise ScenarioError(f"{key}: expected an integer, got {value!r}")
+        return value
+    if isinstance(value, str):
+        # PyYAML (YAML 1.1) reads `10e6` as a string; accept what float() reads as a number.
+        try:
+            value = float(value)
+        except ValueError:
+            raise ScenarioError(f"{key}: expected a number, got {value!r}") from None
+    if not isinstance(value, (int, float)):
+        raise ScenarioError(f"{key}: expected a number, got {value!r}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise ScenarioError(f"{key}: expected a finite number, got {value!r}")
+    return value
+
+
+def _check_points(key: str, value: Any, count: int, count_key: str) -> tuple:
+    try:
+        array = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ScenarioError(f"{key}: expected a list of [x, y] pairs, got {value!r}") from None
+    if array.shape != (count, 2):
+        raise ScenarioError(
+            f"{key}: expected shape [{count}, 2] ({count_key} = {count}), got {list(array.shape)}"
+        )
+    if not np.isfinite(array).all():
+        raise ScenarioError(f"{key}: positions must be finite numbers")
+    return _as_points(array)
+
+
+def _validate(s: Scenario) -> None:
+    for key in _FIELDS:
+        value = getattr(s, key)
+        if key in _POSITION_KEYS:
+            continue
+        object.__setattr__(s, key, _check_type(key, value))
+    for key in _POSITIVE:
+        if not getattr(s, key) > 0:
+            raise ScenarioError(f"{key}: must be > 0, got {getattr(s, key)!r}")
+    for key in _NON_NEGATIVE:
+        if not getattr(s, key) >= 0:
+            raise ScenarioError(f"{key}: must be >= 0, got {getattr(s, key)!r}")
+    for key, low in _AT_LEAST.items():
+        if getattr(s, key) < low:
+            raise ScenarioError(f"{key}: must be >= {low}, got {getattr(s, key)!r}")
+    for key, count, count_key in (
+        ("uav_start", s.num_uavs, "num_uavs"),
+        ("user_positions", s.num_users, "num_users"),
+    ):
+        value = getattr(s, key)
+        if value is None:
+            continue
+        points = _check_points(key, value, count, count_key)
+        object.__setattr__(s, key, points)
+        array = np.asarray(points)
+        outside = np.flatnonzero(((array < 0) | (array > s.area)).any(axis=1))
+        if outside.size:
+            i = int(outside[0])
+            raise ScenarioError(
+                f"{key}[{i}] = {list(points[i])} lies outside the area [0, {s.area:g}]^2"
+            )
+    if s.uav_start is not None and _closest_pair(np.asarray(s.uav_start)) < s.min_distance:
+        raise ScenarioError(
+            f"uav_start: two UAVs start {_closest_pair(np.asarray(s.uav_start)):.3g} m apart, "
+            f"closer than min_distance = {s.min_distance:g} m"
+        )
+
+
+def to_dict(s: Scenario) -> dict[str, Any]:
+    """Plain dict of the scenario (positions as lists), suitable for YAML/JSON/checkpoints."""
+    out: dict[str, Any] = {}
+    for key in _FIELDS:
+        value = getattr(s, key)
+        if key in _POSITION_KEYS and value is not None:
+            value = [list(p) for p in value]
+        out[key] = value
+    return out
+
+
+def from_dict(data: Any, source: str = "scenario") -> Scenario:
+    """Build a Scenario from a mapping, rejecting unknown keys with a suggestion."""
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ScenarioError(f"{source}: expected a mapping of keys to values, got {data!r}")
+    for key in data:
+        if key not in _FIELDS:
+            close = difflib.get_close_matches(str(key), list(_FIELDS), n=1)
+            hint = f"; did you mean {close[0]!r}?" if close else ""
+            raise ScenarioError(f"{source}: unknown key {key!r}{hint}")
+    return Scenario(**data)
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Load a scenario YAML file with `yaml.safe_load`; missing keys take SPEC.md's defaults."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ScenarioError(f"cannot read scenario {str(path)!r}: {exc.strerror}") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ScenarioError(f"{path}: not valid YAML ({exc.__class__.__name__})") from None
+    try:
+        return from_dict(data, source=str(path))
+    except ScenarioError as exc:
+        message = str(exc)
+        prefix = "" if message.startswith(str(path)) else f"{path}: "
+        raise ScenarioError(prefix + message) from None

@@ -1,0 +1,120 @@
+"""Plans and the evaluator: violations are found and listed, malformed files are errors."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from env import Plan, PlanError, Scenario, evaluate_plan, load_plan
+from env.plan import Metrics
+
+from .conftest import ROOT
+
+
+def hover_plan(scenario: Scenario) -> Plan:
+    start, users = scenario.layout()
+    t, m = scenario.horizon, scenario.num_users
+    return Plan(
+        uav_start=start,
+        user_xy=users,
+        uav_xy=np.repeat(start[None], t, axis=0),
+        association=np.ones((t, m), dtype=int),
+        power=np.full((t, m), scenario.p_max),
+    )
+
+
+def test_a_feasible_plan_has_no_violations(tiny):
+    metrics = evaluate_plan(tiny, hover_plan(tiny))
+    assert isinstance(metrics, Metrics) and metrics.violations == []
+    assert metrics.fairness_weighted_gbit > 0
+    assert len(metrics.user_throughput_gbit) == tiny.num_users
+    assert sum(metrics.user_throughput_gbit) == pytest.approx(metrics.total_gbit)
+
+
+def test_each_kind_of_violation_is_listed(tiny):
+    plan = hover_plan(tiny)
+    xy = plan.uav_xy.copy()
+    xy[3, 0] += 150.0  # a jump longer than V*tau = 100 m
+    xy[4:, 0] = [-20.0, 10.0]  # then outside the area
+    power = plan.power.copy()
+    power[2, 1] = 0.5
+    association = plan.association.copy()
+    association[5, 2] = 7
+    bad = Plan(plan.uav_start, plan.user_xy + 1.0, xy, association, power)
+    metrics = evaluate_plan(tiny, bad)
+    kinds = {v.split(":")[0] for v in metrics.violations}
+    assert kinds == {"speed", "area", "power", "association", "layout"}
+    assert metrics.fairness_weighted_gbit > 0  # still scored
+
+
+def test_collisions_and_shape_mismatch_are_violations(tiny):
+    plan = hover_plan(tiny)
+    xy = plan.uav_xy.copy()
+    xy[:, 1] = xy[:, 0] + [1.0, 0.0]
+    start = plan.uav_start.copy()
+    start[1] = start[0] + [1.0, 0.0]
+    metrics = evaluate_plan(tiny, Plan(start, plan.user_xy, xy, plan.association, plan.power))
+    assert metrics.collisions == tiny.horizon
+    assert any(v.startswith("collision") for v in metrics.violations)
+    short = evaluate_plan(tiny.replace(horizon=30), plan)
+    assert any("horizon = 20, the scenario 30" in v for v in short.violations)
+
+
+def test_save_load_round_trip(tmp_path, tiny):
+    plan = hover_plan(tiny)
+    path = tmp_path / "p.npz"
+    plan.save(path)
+    again = load_plan(path)
+    assert np.array_equal(again.uav_xy, plan.uav_xy) and again.spectrum == "shared"
+    assert not list(tmp_path.glob(".*"))  # no temporary file left behind
+
+
+@pytest.mark.parametrize(
+    "arrays, message",
+    [
+        ({"uav_xy": np.zeros((20, 3, 2))}, "uav_xy: expected shape [T,2,2]"),
+        ({"power": np.zeros((20, 2))}, "power: expected shape [20,3]"),
+        ({"power": np.full((20, 3), np.nan)}, "power: contains NaN"),
+        ({"association": np.full((20, 3), 0.5)}, "association: expected integers"),
+    ],
+)
+def test_malformed_plans_are_errors(tiny, arrays, message):
+    fields = hover_plan(tiny).arrays() | arrays
+    with pytest.raises(PlanError) as info:
+        Plan(**fields)
+    assert message in str(info.value)
+
+
+def test_unreadable_files_are_errors(tmp_path):
+    junk = tmp_path / "junk.npz"
+    junk.write_bytes(b"not a zip")
+    with pytest.raises(PlanError, match="not a readable .npz plan"):
+        load_plan(junk)
+    partial = tmp_path / "partial.npz"
+    np.savez(partial, uav_xy=np.zeros((1, 1, 2)))
+    with pytest.raises(PlanError, match="missing arrays"):
+        load_plan(partial)
+    with pytest.raises(PlanError, match="does not exist"):
+        load_plan(tmp_path / "nope.npz")
+
+
+def run_cli(*args):
+    return subprocess.run(
+        [sys.executable, "-m", "env.evaluate", *args], capture_output=True, text=True, cwd=ROOT
+    )
+
+
+def test_cli_prints_json_and_reports_bad_files(tmp_path, tiny):
+    path = tmp_path / "p.npz"
+    hover_plan(tiny).save(path)
+    proc = run_cli("--scenario", "scenarios/tiny.yaml", "--plan", str(path), "--json")
+    assert proc.returncode == 0, proc.stderr
+    data = json.loads(proc.stdout)
+    assert data["violations"] == [] and data["fairness_weighted_gbit"] > 0
+    expected = evaluate_plan(tiny, hover_plan(tiny)).fairness_weighted_gbit
+    assert data["fairness_weighted_gbit"] == pytest.approx(expected)
+    bad = run_cli("--scenario", "scenarios/tiny.yaml", "--plan", str(tmp_path / "none.npz"))
+    assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1
+    assert "does not exist" in bad.stderr
