@@ -8,11 +8,11 @@ ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = sorted((ROOT / "scenarios").glob("*.yaml"))
 
 
-@pytest.fixture
+@pytest.fixture(scope="session")
 def paper():
     return load_scenario(ROOT / "scenarios" / "paper.yaml")
 
 
-@pytest.fixture
+@pytest.fixture(scope="session")
 def tiny():
     return load_scenario(ROOT / "scenarios" / "tiny.yaml")

@@ -40,7 +40,7 @@ def test_plan_rescored_by_the_evaluator_equals_the_env(tiny, scheme):
 def test_same_seed_gives_the_same_episode(tiny):
     a = play(UplinkEnv(tiny, num_envs=2), seed=5, action_seed=1)
     b = play(UplinkEnv(tiny, num_envs=2), seed=5, action_seed=1)
-    for x, y in zip(a, b):
+    for x, y in zip(a, b, strict=True):
         assert torch.equal(x.uav_obs, y.uav_obs) and torch.equal(x.user_obs, y.user_obs)
         assert torch.equal(x.state, y.state) and torch.equal(x.reward, y.reward)
     c = play(UplinkEnv(tiny, num_envs=2), seed=6, action_seed=1)
@@ -103,6 +103,6 @@ def test_explicit_layout_is_used(tiny):
 def test_compiled_slots_match_eager(tiny):
     eager = play(UplinkEnv(tiny, num_envs=2), seed=2)
     compiled = play(UplinkEnv(tiny, num_envs=2, compile=True), seed=2)
-    for x, y in zip(eager, compiled):
+    for x, y in zip(eager, compiled, strict=True):
         assert torch.allclose(x.uav_obs, y.uav_obs, atol=1e-6)
         assert torch.allclose(x.reward, y.reward, rtol=1e-5, atol=1e-7)

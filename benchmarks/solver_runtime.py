@@ -1,0 +1,77 @@
+"""Solver runtime and quality: prints one JSON object.
+
+- wall time, rounds and the cvxpy-compile / Clarabel split on tiny, paper and u5m10
+  (5 UAVs, 10 GUs, 300 slots);
+- on seeds 0-9 of the paper scenario: Gamma_f of the solver, of its initial heuristic plan and
+  of the hover-at-cluster-centres plan, all scored by env.evaluate_plan, with the ratios.
+
+    python benchmarks/solver_runtime.py [--seeds 10]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+
+from env import evaluate_plan, load_scenario
+from solvers.bcd_sca import SolverSettings, solve_scenario
+from solvers.bound import upper_bound_gbit
+from solvers.reference import hover_at_centres_plan
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=int, default=10)
+    args = parser.parse_args()
+    settings = SolverSettings()
+    out: dict = {"settings": settings.__dict__, "scenarios": {}, "paper_seeds": []}
+    for name in ("tiny", "paper", "u5m10"):
+        scenario = load_scenario(f"scenarios/{name}.yaml")
+        result = solve_scenario(scenario, settings)
+        stats = result.stats()
+        out["scenarios"][name] = {
+            "wall_s": round(stats["wall_s"], 3),
+            "rounds": stats["rounds"],
+            "compile_s": round(stats["compile_s"], 3),
+            "clarabel_s": round(stats["clarabel_s"], 3),
+            "fairness_weighted_gbit": round(result.metrics.fairness_weighted_gbit, 3),
+            "violations": len(result.metrics.violations),
+        }
+    paper = load_scenario("scenarios/paper.yaml")
+    for seed in range(args.seeds):
+        scenario = paper.replace(seed=seed)
+        result = solve_scenario(scenario, settings)
+        hover = evaluate_plan(scenario, hover_at_centres_plan(scenario)).fairness_weighted_gbit
+        out["paper_seeds"].append(
+            {
+                "seed": seed,
+                "solver_gbit": round(result.metrics.fairness_weighted_gbit, 3),
+                "initial_gbit": round(result.initial_metrics.fairness_weighted_gbit, 3),
+                "hover_centres_gbit": round(hover, 3),
+                "upper_bound_gbit": round(upper_bound_gbit(scenario), 3),
+                "wall_s": round(result.wall_s, 3),
+            }
+        )
+    rows = out["paper_seeds"]
+    out["summary"] = {
+        "mean_solver_gbit": statistics.mean(r["solver_gbit"] for r in rows),
+        "mean_initial_gbit": statistics.mean(r["initial_gbit"] for r in rows),
+        "mean_hover_centres_gbit": statistics.mean(r["hover_centres_gbit"] for r in rows),
+        "mean_ratio_solver_over_hover_centres": statistics.mean(
+            r["solver_gbit"] / r["hover_centres_gbit"] for r in rows
+        ),
+        "mean_ratio_solver_over_initial": statistics.mean(
+            r["solver_gbit"] / r["initial_gbit"] for r in rows
+        ),
+        "mean_wall_s": statistics.mean(r["wall_s"] for r in rows),
+        "max_wall_s": max(r["wall_s"] for r in rows),
+        "mean_certified_gap": statistics.mean(
+            1 - r["solver_gbit"] / r["upper_bound_gbit"] for r in rows
+        ),
+    }
+    print(json.dumps(out, indent=2))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,154 @@
+"""Association heuristics and the initial trajectories they imply.
+
+Each heuristic turns a trajectory into a per-slot matching `served` [T,U] (the GU each UAV
+serves, -1 for none); the solver re-derives it from the current trajectory between BCD rounds.
+
+- `nearest`: each GU asks for the UAV with the largest channel gain; each UAV then serves the
+  strongest GU that asked (SPEC.md item 3).
+- `pf`: per slot, a maximum-weight matching of GUs to UAVs with weights rate / running average
+  (proportional-fair scheduling), so GUs with low throughput so far are favoured.
+- `visit`: GUs are clustered to UAVs once; a UAV with several GUs time-shares them, serving in
+  each slot the one of its own GUs with the best rate / running average.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.cluster.vq import kmeans2
+from scipy.optimize import linear_sum_assignment
+
+from env import Scenario
+from solvers.links import gains, route
+
+ASSOCIATIONS = ("visit", "pf", "nearest")
+
+
+def interference_free_rate(scenario: Scenario, uav_xy: np.ndarray, users: np.ndarray) -> np.ndarray:
+    """log2(1 + Pmax g / N) [T,U,M]: the spectral efficiency of each link at full power alone."""
+    return np.log2(1.0 + scenario.p_max * gains(scenario, uav_xy, users) / scenario.noise_power)
+
+
+def cluster_users(scenario: Scenario, uav_start: np.ndarray, users: np.ndarray) -> np.ndarray:
+    """owner [M]: the UAV each GU is clustered to (k-means on GU positions, k = min(U, M),
+    clusters matched to UAVs by the shortest total flight from the starts)."""
+    u, m = len(uav_start), len(users)
+    k = min(u, m)
+    if k == m:
+        centres, labels = users.copy(), np.arange(m)
+    else:
+        centres, labels = kmeans2(users, k, seed=0, minit="++", iter=50)
+        # k-means can empty a cluster; then give each point its nearest remaining centre.
+        used = np.unique(labels)
+        centres = centres[used]
+        labels = np.searchsorted(used, labels)
+        k = len(used)
+    cost = np.linalg.norm(uav_start[:, None, :] - centres[None, :, :], axis=-1)  # [U,k]
+    uav_of_cluster = np.empty(k, dtype=int)
+    rows, cols = linear_sum_assignment(cost)
+    uav_of_cluster[cols] = rows
+    return uav_of_cluster[labels]
+
+
+def _running_pf(rate: np.ndarray, choose) -> np.ndarray:
+    """Slot by slot, let `choose(t, weights)` pick served [U]; weights = rate / running average."""
+    t_len, u_len, m_len = rate.shape
+    served = np.full((t_len, u_len), -1, dtype=int)
+    total = np.zeros(m_len)
+    floor = 1e-3 * max(float(rate.max()), 1e-12)
+    for t in range(t_len):
+        average = total / max(t, 1)
+        weights = rate[t] / (average + floor)[None, :]
+        served[t] = choose(t, weights)
+        mask = served[t] >= 0
+        total[served[t][mask]] += rate[t, np.flatnonzero(mask), served[t][mask]]
+    return served
+
+
+def nearest_matching(scenario: Scenario, uav_xy: np.ndarray, users: np.ndarray) -> np.ndarray:
+    """Largest-gain association, then strongest-channel scheduling [T,U]."""
+    g = gains(scenario, uav_xy, users)  # [T,U,M]
+    asked = g.argmax(axis=1)  # [T,M]
+    u_len = g.shape[1]
+    requests = asked[:, None, :] == np.arange(u_len)[None, :, None]
+    masked = np.where(requests, g, -1.0)
+    best = masked.argmax(axis=2)
+    return np.where(requests.any(axis=2), best, -1)
+
+
+def pf_matching(scenario: Scenario, uav_xy: np.ndarray, users: np.ndarray) -> np.ndarray:
+    """Per slot, the matching of GUs to UAVs with the largest sum of rate / running average."""
+    rate = interference_free_rate(scenario, uav_xy, users)
+
+    def choose(t: int, weights: np.ndarray) -> np.ndarray:
+        rows, cols = linear_sum_assignment(weights, maximize=True)
+        out = np.full(weights.shape[0], -1, dtype=int)
+        out[rows] = cols
+        return out
+
+    return _running_pf(rate, choose)
+
+
+def visit_matching(
+    scenario: Scenario, uav_xy: np.ndarray, users: np.ndarray, owner: np.ndarray
+) -> np.ndarray:
+    """Each UAV time-shares its own GUs: the best rate / running average among them [T,U]."""
+    rate = interference_free_rate(scenario, uav_xy, users)
+    own = owner[None, :] == np.arange(uav_xy.shape[1])[:, None]  # [U,M]
+
+    def choose(t: int, weights: np.ndarray) -> np.ndarray:
+        masked = np.where(own, weights, -np.inf)
+        return np.where(own.any(axis=1), masked.argmax(axis=1), -1)
+
+    return _running_pf(rate, choose)
+
+
+def matching(
+    kind: str,
+    scenario: Scenario,
+    uav_xy: np.ndarray,
+    users: np.ndarray,
+    owner: np.ndarray,
+) -> np.ndarray:
+    """The matching of heuristic `kind` on trajectory `uav_xy` [T,U,2]."""
+    if kind == "nearest":
+        return nearest_matching(scenario, uav_xy, users)
+    if kind == "pf":
+        return pf_matching(scenario, uav_xy, users)
+    if kind == "visit":
+        return visit_matching(scenario, uav_xy, users, owner)
+    raise ValueError(f"--association: unknown value {kind!r}; allowed: {', '.join(ASSOCIATIONS)}")
+
+
+def visit_order(start: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Nearest-neighbour tour through `points` from `start` (indices)."""
+    left = list(range(len(points)))
+    order, pos = [], start
+    while left:
+        nxt = min(left, key=lambda i: float(np.linalg.norm(points[i] - pos)))
+        order.append(nxt)
+        left.remove(nxt)
+        pos = points[nxt]
+    return np.array(order, dtype=int)
+
+
+def candidate_trajectories(
+    scenario: Scenario, uav_start: np.ndarray, users: np.ndarray, owner: np.ndarray
+) -> dict[str, np.ndarray]:
+    """Feasible starting trajectories [T,U,2]: hover over each UAV's cluster centre, or cycle
+    over its GUs with a few dwell times. A UAV with one GU flies to it and hovers; one with
+    none stays where it starts."""
+    t_len, u_len = scenario.horizon, len(uav_start)
+    candidates: dict[str, np.ndarray] = {}
+    for name, dwell in (("centre", None), ("cycle-5", 5), ("cycle-10", 10), ("cycle-20", 20)):
+        xy = np.zeros((t_len, u_len, 2))
+        for u in range(u_len):
+            mine = users[owner == u]
+            if len(mine) == 0:
+                waypoints = uav_start[u][None]
+            elif dwell is None or len(mine) == 1:
+                waypoints = mine.mean(axis=0, keepdims=True)
+            else:
+                waypoints = mine[visit_order(uav_start[u], mine)]
+            xy[:, u] = route(scenario, uav_start[u], waypoints, dwell or 0, t_len)
+        candidates[name] = xy
+    return candidates

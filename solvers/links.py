@@ -1,0 +1,102 @@
+"""The solver's view of a plan: a trajectory, a per-slot matching of UAVs to GUs, and powers.
+
+Strongest-channel scheduling (SPEC.md item 3) serves at most one GU per UAV per slot, so any
+plan's service pattern is a matching; the solver plans that matching directly. A GU that is
+not matched in a slot is given association 0 and power 0: it requests no service and causes
+no interference.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from env import Plan, Scenario
+
+
+@dataclasses.dataclass
+class LinkPlan:
+    """uav_xy [T,U,2] in m; served [T,U]: index of the GU UAV u serves in slot t, -1 for none;
+    power [T,U]: that GU's transmit power over Pmax, in [0, 1]."""
+
+    uav_xy: np.ndarray
+    served: np.ndarray
+    power: np.ndarray
+
+    def copy(self) -> LinkPlan:
+        return LinkPlan(self.uav_xy.copy(), self.served.copy(), self.power.copy())
+
+    def to_plan(self, scenario: Scenario, uav_start: np.ndarray, users: np.ndarray) -> Plan:
+        """The env's plan: association u+1 and power p*Pmax for each matched (and powered) GU."""
+        t_len, m = self.served.shape[0], users.shape[0]
+        association = np.zeros((t_len, m), dtype=np.int64)
+        power = np.zeros((t_len, m))
+        t_idx, u_idx = np.nonzero((self.served >= 0) & (self.power > 0))
+        m_idx = self.served[t_idx, u_idx]
+        association[t_idx, m_idx] = u_idx + 1
+        power[t_idx, m_idx] = np.clip(self.power[t_idx, u_idx], 0.0, 1.0) * scenario.p_max
+        return Plan(uav_start, users, self.uav_xy, association, power)
+
+
+def gains(scenario: Scenario, uav_xy: np.ndarray, users: np.ndarray) -> np.ndarray:
+    """Channel gains [T,U,M] of eq. (3) along a trajectory."""
+    diff = uav_xy[:, :, None, :] - users[None, None, :, :]
+    return scenario.rho0 / (scenario.height**2 + (diff**2).sum(-1))
+
+
+def link_rates(scenario: Scenario, links: LinkPlan, users: np.ndarray) -> np.ndarray:
+    """Per-GU rates [T,M] (bit/s) of a link plan with interference, by SPEC.md items 4-5."""
+    g = gains(scenario, links.uav_xy, users)
+    t_len, u_len = links.served.shape
+    active = (links.served >= 0) & (links.power > 0)
+    m_idx = np.where(active, links.served, 0)
+    p = np.where(active, links.power * scenario.p_max, 0.0)  # [T,U]
+    # H[t,u,v]: gain from the GU served by v to UAV u.
+    h = np.take_along_axis(g, m_idx[:, None, :].repeat(u_len, 1), axis=2)
+    received = h * p[:, None, :]
+    signal = np.einsum("tuu->tu", received)
+    interference = received.sum(-1) - signal
+    rate = scenario.bandwidth * np.log2(1 + signal / (scenario.noise_power + interference))
+    out = np.zeros((t_len, users.shape[0]))
+    t_idx, u_idx = np.nonzero(active)
+    out[t_idx, links.served[t_idx, u_idx]] = rate[t_idx, u_idx]
+    return out
+
+
+def project_feasible(scenario: Scenario, uav_xy: np.ndarray, uav_start: np.ndarray) -> np.ndarray:
+    """Repair solver round-off: shorten steps to at most V*tau and clip to the area."""
+    out = uav_xy.copy()
+    prev = uav_start
+    limit = scenario.step_length * (1 - 1e-9)
+    for t in range(out.shape[0]):
+        step = out[t] - prev
+        length = np.linalg.norm(step, axis=-1, keepdims=True)
+        scale = np.minimum(1.0, limit / np.maximum(length, 1e-300))
+        out[t] = np.clip(prev + step * scale, 0.0, scenario.area)
+        prev = out[t]
+    return out
+
+
+def route(
+    scenario: Scenario, start: np.ndarray, waypoints: np.ndarray, dwell: int, horizon: int
+) -> np.ndarray:
+    """Positions [T,2] of a UAV that flies straight at speed V to each waypoint in turn,
+    stays `dwell` slots there, and cycles through the waypoints (one waypoint: hover there)."""
+    out = np.zeros((horizon, 2))
+    pos = np.asarray(start, dtype=float).copy()
+    step = scenario.step_length * (1 - 1e-9)
+    k, wait = 0, 0
+    for t in range(horizon):
+        if wait > 0:
+            wait -= 1
+        else:
+            gap = waypoints[k] - pos
+            dist = float(np.linalg.norm(gap))
+            if dist <= step:
+                pos = np.asarray(waypoints[k], dtype=float).copy()
+                k, wait = (k + 1) % len(waypoints), dwell
+            else:
+                pos = pos + gap * (step / dist)
+        out[t] = pos
+    return out

@@ -1,0 +1,213 @@
+"""The BCD/SCA solver: valid surrogates, monotone blocks, feasible plans, recovery, the bound."""
+
+import json
+import subprocess
+import sys
+
+import cvxpy as cp
+import numpy as np
+import pytest
+import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from env import UplinkEnv, evaluate_plan
+from solvers import convex
+from solvers.association import ASSOCIATIONS, candidate_trajectories, cluster_users, matching
+from solvers.bcd_sca import SolverSettings, solve_scenario, surrogate_value
+from solvers.bound import upper_bound_gbit
+from solvers.convex import BlockStats
+from solvers.links import LinkPlan, link_rates
+from solvers.power import build_power_block, power_step
+from solvers.reference import hover_at_centres_plan, hover_at_start_plan
+from solvers.trajectory import KM, build_trajectory_block, trajectory_step
+
+from .conftest import ROOT
+
+
+def start_links(scenario, association="nearest", name="cycle-5"):
+    uav_start, users = scenario.layout()
+    owner = cluster_users(scenario, uav_start, users)
+    xy = candidate_trajectories(scenario, uav_start, users, owner)[name]
+    served = matching(association, scenario, xy, users, owner)
+    rng = np.random.default_rng(0)
+    power = np.where(served >= 0, rng.uniform(0.2, 1.0, served.shape), 0.0)
+    return LinkPlan(xy, served, power), uav_start, users
+
+
+def nats(scenario, links, users):
+    """True per-link rates (nats/Hz) in the blocks' link order (row-major over [T,U])."""
+    rates = link_rates(scenario, links, users) / scenario.bandwidth * np.log(2.0)
+    t_idx, u_idx = np.nonzero(links.served >= 0)
+    return rates[t_idx, links.served[t_idx, u_idx]], (t_idx, u_idx)
+
+
+@pytest.mark.parametrize("surrogate", ["pf", "maxmin", "alpha2"])
+def test_blocks_are_dcp(tiny, surrogate):
+    links, start, users = start_links(tiny)
+    assert build_power_block(tiny, links, users, surrogate).problem.is_dcp(dpp=True)
+    block = build_trajectory_block(tiny, links, users, start, surrogate)
+    assert block.problem.is_dcp(dpp=True)
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 2**31 - 1))
+def test_power_surrogate_is_a_lower_bound_tight_at_the_current_point(tiny, seed):
+    links, _, users = start_links(tiny)
+    block = build_power_block(tiny, links, users)
+    block.x.value = block.x0
+    true0, _ = nats(tiny, links, users)
+    assert block.rates.value == pytest.approx(true0, rel=1e-9, abs=1e-12)
+    x = np.random.default_rng(seed).uniform(0, 1, block.x0.shape)
+    block.x.value = x
+    moved = links.copy()
+    flat = moved.power.reshape(-1)
+    flat[block.active] = x
+    true, _ = nats(tiny, moved, users)
+    assert (block.rates.value <= true + 1e-9).all()
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 2**31 - 1))
+def test_trajectory_surrogate_is_a_lower_bound_tight_at_the_current_point(tiny, seed):
+    links, start, users = start_links(tiny)
+    block = build_trajectory_block(tiny, links, users, start)
+    block.q.value = links.uav_xy.reshape(-1, 2) * KM
+    true0, (t_idx, u_idx) = nats(tiny, links, users)
+    assert block.rates.value == pytest.approx(true0, rel=1e-7, abs=1e-9)
+    rng = np.random.default_rng(seed)
+    moved = links.copy()
+    moved.uav_xy = np.clip(links.uav_xy + rng.normal(0, 150, links.uav_xy.shape), 0, tiny.area)
+    block.q.value = moved.uav_xy.reshape(-1, 2) * KM
+    true, _ = nats(tiny, moved, users)
+    in_domain = np.ones(len(true), dtype=bool)
+    if block.interference_floor is not None:
+        outside = block.interference_receiver[block.interference_floor.value <= 0]
+        in_domain[outside] = False
+    assert in_domain.sum() > len(true) // 2
+    assert (block.rates.value[in_domain] <= true[in_domain] + 1e-9).all()
+
+
+@pytest.mark.parametrize("surrogate", ["pf", "alpha2"])
+def test_a_block_never_lowers_the_surrogate(tiny, surrogate):
+    links, start, users = start_links(tiny)
+    before = surrogate_value(tiny, links, users, surrogate)
+    after_power = power_step(tiny, links, users, surrogate, BlockStats())
+    mid = surrogate_value(tiny, after_power, users, surrogate)
+    after_traj = trajectory_step(tiny, after_power, users, start, surrogate, BlockStats())
+    end = surrogate_value(tiny, after_traj, users, surrogate)
+    assert mid >= before - 1e-6 * abs(before)
+    assert end >= mid - 1e-6 * abs(mid)
+    assert end > before  # the blocks did something
+
+
+@pytest.mark.parametrize("association", ASSOCIATIONS)
+def test_solver_plan_is_feasible_beats_hovering_and_stays_below_the_bound(tiny, association):
+    result = solve_scenario(tiny, SolverSettings(association=association, max_rounds=3))
+    metrics = evaluate_plan(tiny, result.plan)
+    assert metrics.violations == []
+    assert metrics.fairness_weighted_gbit == pytest.approx(result.metrics.fairness_weighted_gbit)
+    for reference in (hover_at_start_plan(tiny), hover_at_centres_plan(tiny)):
+        assert (
+            metrics.fairness_weighted_gbit > evaluate_plan(tiny, reference).fairness_weighted_gbit
+        )
+    assert metrics.fairness_weighted_gbit <= upper_bound_gbit(tiny)
+    assert result.metrics.fairness_weighted_gbit >= result.initial_metrics.fairness_weighted_gbit
+
+
+def test_every_plan_stays_below_the_bound(tiny):
+    bound = upper_bound_gbit(tiny)
+    env = UplinkEnv(tiny.replace(horizon=tiny.horizon), num_envs=8)
+    start, users = tiny.layout()
+    env.reset(seed=0, uav_start=start, user_xy=users)
+    gen = torch.Generator().manual_seed(0)
+    for _ in range(tiny.horizon):
+        env.step(
+            torch.randint(4, (8, tiny.num_uavs), generator=gen),
+            torch.randint(env.layout.num_user_actions, (8, tiny.num_users), generator=gen),
+        )
+    values = [evaluate_plan(tiny, env.plan(b)).fairness_weighted_gbit for b in range(8)]
+    values.append(evaluate_plan(tiny, hover_at_centres_plan(tiny)).fairness_weighted_gbit)
+    assert max(values) <= bound
+
+
+def test_an_injected_solver_failure_is_recovered_and_reported(tiny, monkeypatch):
+    real_solve = cp.Problem.solve
+    calls = {"n": 0}
+
+    def flaky(self, *args, **kwargs):
+        calls["n"] += 1
+        if calls["n"] == 1:
+            raise cp.error.SolverError("injected")
+        return real_solve(self, *args, **kwargs)
+
+    monkeypatch.setattr(cp.Problem, "solve", flaky)
+    result = solve_scenario(tiny, SolverSettings(max_rounds=1))
+    stats = result.stats()
+    assert stats["recoveries"] == 1 and stats["failures"] == 0
+    assert stats["blocks"]["power"]["statuses"]["solver_error"] == 1
+    assert result.metrics.violations == []
+
+
+def test_a_block_that_fails_twice_keeps_the_previous_iterate(tiny, monkeypatch):
+    links, _, users = start_links(tiny)
+
+    def broken(self, *args, **kwargs):
+        raise cp.error.SolverError("injected")
+
+    monkeypatch.setattr(cp.Problem, "solve", broken)
+    stats = BlockStats()
+    out = power_step(tiny, links, users, "pf", stats)
+    assert np.array_equal(out.power, links.power)
+    assert stats.failures == 1 and stats.statuses == {"solver_error": 2}
+    assert convex.SAFE_SETTINGS != convex.DEFAULT_SETTINGS
+
+
+def run_cli(*args):
+    return subprocess.run(
+        [sys.executable, "-m", "solvers.bcd_sca", *args], capture_output=True, text=True, cwd=ROOT
+    )
+
+
+def test_cli_writes_the_plan_and_prints_json(tmp_path):
+    out = tmp_path / "plan.npz"
+    proc = run_cli("--scenario", "scenarios/tiny.yaml", "--out", str(out), "--json", "--bound")
+    assert proc.returncode == 0, proc.stderr
+    report = json.loads(proc.stdout)
+    assert report["metrics"]["violations"] == []
+    assert 0 <= report["certified_gap"] < 1
+    assert report["solver"]["rounds"] >= 1 and "compile_s" in report["solver"]
+    assert "round 1:" in proc.stderr  # progress goes to stderr
+    check = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "env.evaluate",
+            "--scenario",
+            "scenarios/tiny.yaml",
+            "--plan",
+            str(out),
+            "--json",
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
+    scored = json.loads(check.stdout)["fairness_weighted_gbit"]
+    assert scored == pytest.approx(report["metrics"]["fairness_weighted_gbit"])
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--max-rounds", "-1"], "--max-rounds: must be >= 0"),
+        (["--association", "closest"], "invalid choice: 'closest'"),
+        (["--scenario", "nope.yaml"], "cannot read scenario 'nope.yaml'"),
+        (["--tol", "abc"], "invalid float value: 'abc'"),
+    ],
+)
+def test_bad_cli_input_gives_one_line_and_status_2(args, message):
+    proc = run_cli(*args)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0]
