@@ -96,7 +96,7 @@ class SolverResult:
 
 
 def surrogate_value(scenario: Scenario, links: LinkPlan, users: np.ndarray, kind: str) -> float:
-    """PF (sum_m log Phi_m) or max-min objective on true rates, Phi_m in nats/Hz summed over slots."""
+    """The surrogate objective on true rates; Phi_m = GU m's nats/Hz summed over slots."""
     nats = link_rates(scenario, links, users) / scenario.bandwidth * np.log(2.0)
     per_user = nats.sum(0)
     has_link = ((links.served >= 0) & (links.power > 0)).any()

@@ -8,7 +8,7 @@ gamma <= B log2(1 + Pmax rho0 / (N (H^2 + d^2))), where d is the smallest horizo
 UAV u can be from GU m in slot t: d_min = max(0, |q_u^0 - w_m| - t V tau), since UAV u flies at
 most V tau per slot from its start q_u^0. Hence
 
-    Gamma_f <= tau sum_t max over matchings of sum_{(u,m)} B log2(1 + Pmax rho0 / (N (H^2 + d_min(u,m,t)^2))),
+    Gamma_f <= tau sum_t max_{matchings} sum_{(u,m)} B log2(1 + Pmax rho0 / (N (H^2 + d_min^2))),
 
 and each slot's maximum-weight matching is solved exactly (Hungarian algorithm). The bound
 holds for every feasible plan of the scenario, MARL or solver, whatever its association.
