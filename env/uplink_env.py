@@ -285,8 +285,11 @@ class UplinkEnv:
         rel_x = rel[..., 0] * inv_area * vis_um
         rel_y = rel[..., 1] * inv_area * vis_um
         # The other UAVs of UAV u, in the cyclic order u+1, u+2, ... (mod U).
-        other_x = torch.stack([qx.roll(-k, 1) for k in range(1, u)], -1) - qx.unsqueeze(-1)
-        other_y = torch.stack([qy.roll(-k, 1) for k in range(1, u)], -1) - qy.unsqueeze(-1)
+        if u > 1:
+            other_x = torch.stack([qx.roll(-k, 1) for k in range(1, u)], -1) - qx.unsqueeze(-1)
+            other_y = torch.stack([qy.roll(-k, 1) for k in range(1, u)], -1) - qy.unsqueeze(-1)
+        else:
+            other_x = other_y = q.new_zeros(b, 1, 0)
         vis_uu = (other_x * other_x + other_y * other_y <= self._sense_sq * inv_area**2).to(
             self.dtype
         )

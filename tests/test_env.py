@@ -106,3 +106,14 @@ def test_compiled_slots_match_eager(tiny):
     for x, y in zip(eager, compiled, strict=True):
         assert torch.allclose(x.uav_obs, y.uav_obs, atol=1e-6)
         assert torch.allclose(x.reward, y.reward, rtol=1e-5, atol=1e-7)
+
+
+def test_a_single_uav_and_a_single_user_work(tiny):
+    s = tiny.replace(num_uavs=1, num_users=1)
+    env = UplinkEnv(s, num_envs=2)
+    outs = play(env)
+    assert outs[0].uav_obs.shape == (2, 1, 2 + 5)
+    metrics = evaluate_plan(env.episode_scenario(0), env.plan(0))
+    assert metrics.fairness_weighted_gbit == pytest.approx(
+        float(env.fairness_weighted[0]) / 1e9, rel=1e-5
+    )

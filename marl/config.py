@@ -1,0 +1,101 @@
+"""Training settings: the paper's Section 6.1 where it speaks, PyMARL's defaults where it does not.
+
+Every departure found useful on this machine is a named field with its default documented.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+ALGOS = ("hc_qmix", "qmix", "vdn", "idqn")
+SCHEMES = ("tapc", "tpc", "tc", "fdma_tac")
+
+
+@dataclasses.dataclass
+class TrainConfig:
+    scenario: str = "scenarios/paper.yaml"
+    """scenario YAML; every episode draws a fresh layout from it (Section 6.1)"""
+    algo: str = "hc_qmix"
+    """hc_qmix (one mixer over all agents), qmix (one per group), vdn, idqn"""
+    scheme: str = "tapc"
+    """tapc, tpc, tc, fdma_tac (SPEC.md "Schemes")"""
+    episodes: int | None = None
+    """stop after this many training episodes (or use `minutes`)"""
+    minutes: float | None = None
+    """stop after this much wall time"""
+    num_envs: int = 8
+    """K episodes collected at once from the batched UplinkEnv"""
+    seed: int = 0
+    device: str = "cpu"
+    threads: int = 0
+    """torch CPU threads (0 = torch's default)"""
+
+    # The paper's Section 6.1.
+    hidden: int = 128
+    """FC embedding and GRU hidden size of the local Q-networks"""
+    lr: float = 5e-4
+    """Adam learning rate"""
+    gamma: float = 0.99
+    buffer_episodes: int = 2000
+    batch_episodes: int = 32
+    epsilon_start: float = 1.0
+    epsilon_end: float = 0.05
+    epsilon_anneal_slots: int = 200_000
+    """epsilon falls linearly over this many collected slots (summed over parallel envs)"""
+
+    # PyMARL's defaults where the paper is silent.
+    mixer_embed: int = 32
+    hypernet_embed: int = 64
+    double_q: bool = True
+    target_update_episodes: int = 200
+    """copy the online networks to the targets every this many collected episodes"""
+    grad_clip: float = 10.0
+
+    # Named departures, measured on this machine (checkpoints/README.md says which helped).
+    td_lambda: float = 0.0
+    """0 = one-step targets as in eq. (26); > 0 = TD(lambda) targets (PyMARL's q_lambda)"""
+    updates_per_collection: int = 1
+    """gradient updates after each collection of num_envs episodes"""
+    obs_agent_id: bool = False
+    """append a one-hot agent id to each observation (SPEC.md: opt-in)"""
+    obs_time: bool = False
+    """append t/T to observations and state (SPEC.md: opt-in)"""
+
+    # Bookkeeping.
+    eval_every_episodes: int = 400
+    eval_episodes: int = 20
+    checkpoint_minutes: float = 5.0
+    run_dir: str = "runs/hc_qmix"
+    resume: bool = False
+
+    def __post_init__(self) -> None:
+        if self.algo not in ALGOS:
+            raise ValueError(f"--algo: unknown value {self.algo!r}; allowed: {', '.join(ALGOS)}")
+        if self.scheme not in SCHEMES:
+            raise ValueError(
+                f"--scheme: unknown value {self.scheme!r}; allowed: {', '.join(SCHEMES)}"
+            )
+        for name in ("num_envs", "hidden", "buffer_episodes", "batch_episodes", "eval_episodes"):
+            if getattr(self, name) < 1:
+                raise ValueError(
+                    f"--{name.replace('_', '-')}: must be >= 1, got {getattr(self, name)}"
+                )
+        if self.episodes is not None and self.episodes < 1:
+            raise ValueError(f"--episodes: must be >= 1, got {self.episodes}")
+        if self.minutes is not None and not self.minutes > 0:
+            raise ValueError(f"--minutes: must be > 0, got {self.minutes}")
+        if not 0.0 <= self.td_lambda <= 1.0:
+            raise ValueError(f"--td-lambda: must be in [0, 1], got {self.td_lambda}")
+        if not 0.0 < self.gamma <= 1.0:
+            raise ValueError(f"--gamma: must be in (0, 1], got {self.gamma}")
+        if self.batch_episodes > self.buffer_episodes:
+            raise ValueError("--batch-episodes: must not exceed --buffer-episodes")
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> TrainConfig:
+        known = {f.name for f in dataclasses.fields(cls)}
+        return cls(**{k: v for k, v in data.items() if k in known})

@@ -1,0 +1,200 @@
+"""Distributed execution of a trained policy, scored by the env's plan evaluator.
+
+    python -m marl.evaluate --checkpoint C [--scenario S] [--episodes N] [--seed K] [--json]
+        [--save-plans DIR]
+
+Episode i uses the layout the scenario's own rule draws for seed K + i (the same layouts the
+solver and the comparison see). Each agent acts greedily on its own observation and GRU
+state (eq. (27)); each episode is recorded as a plan and scored by `env.evaluate_plan`.
+Decision latency is the median time of one agent's step (batch 1, one CPU thread) and of a
+whole team's slot (every agent's step, one after another).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import statistics
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from env import Metrics, Plan, Scenario, UplinkEnv, evaluate_plan, load_scenario
+from env.cli import ArgumentParser, run_cli
+from env.scenario import from_dict
+from marl.checkpoint import CheckpointError, load_checkpoint
+from marl.config import TrainConfig
+from marl.learner import build_agents
+from marl.rollout import Team, run_episodes
+
+
+@dataclasses.dataclass
+class Policy:
+    """A trained team ready for distributed execution."""
+
+    team: Team
+    config: TrainConfig
+    trained_on: Scenario
+
+    def make_env(self, scenario: Scenario, num_envs: int) -> UplinkEnv:
+        return UplinkEnv(
+            scenario,
+            num_envs=num_envs,
+            scheme=self.config.scheme,
+            obs_agent_id=self.config.obs_agent_id,
+            obs_time=self.config.obs_time,
+        )
+
+
+def load_policy(path: str | Path) -> Policy:
+    data = load_checkpoint(path)
+    try:
+        config = TrainConfig.from_dict(data["config"])
+        trained_on = from_dict(data["scenario"])
+        env = UplinkEnv(
+            trained_on, 1, config.scheme, obs_agent_id=config.obs_agent_id, obs_time=config.obs_time
+        )
+        agents = build_agents(env, config)
+        agents.load_state_dict(data["agents"])
+    except (KeyError, RuntimeError, TypeError) as exc:
+        raise CheckpointError(f"{path}: checkpoint content does not fit ({exc})") from None
+    agents.eval()
+    return Policy(Team(agents), config, trained_on)
+
+
+def check_compatible(policy: Policy, scenario: Scenario) -> None:
+    t = policy.trained_on
+    for key in ("num_uavs", "num_users", "power_levels", "hover_action"):
+        if getattr(t, key) != getattr(scenario, key):
+            raise ValueError(
+                f"scenario {key} = {getattr(scenario, key)} but the policy was trained with "
+                f"{key} = {getattr(t, key)}"
+            )
+
+
+def rollout_plans(
+    policy: Policy, scenario: Scenario, seeds: Sequence[int]
+) -> list[tuple[Scenario, Plan, Metrics]]:
+    """Greedy episodes on the layouts of `seeds`; each (seed's scenario, plan, metrics)."""
+    check_compatible(policy, scenario)
+    scenarios = [scenario.replace(seed=s) for s in seeds]
+    layouts = [s.layout() for s in scenarios]
+    env = policy.make_env(scenario, len(seeds))
+    run_episodes(
+        env,
+        policy.team,
+        seed=0,
+        uav_start=np.stack([lay[0] for lay in layouts]),
+        user_xy=np.stack([lay[1] for lay in layouts]),
+    )
+    out = []
+    for b, sc in enumerate(scenarios):
+        plan = env.plan(b)
+        out.append((sc, plan, evaluate_plan(sc, plan)))
+    return out
+
+
+def decision_latency(policy: Policy, scenario: Scenario, repeats: int = 300) -> dict[str, float]:
+    """Median microseconds: one agent's decision (batch 1, one thread) and a team's slot."""
+    env = policy.make_env(scenario, 1)
+    out = env.reset(seed=0)
+    obs = {"uav": out.uav_obs[0], "user": out.user_obs[0]}
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        per_agent: dict[str, float] = {}
+        agents = list(policy.team.agents.items())
+        with torch.inference_mode():
+            for kind, net in agents:
+                x, h = obs[kind][:1], net.initial_state(1)
+                for _ in range(20):
+                    net.step(x, h)
+                times = []
+                for _ in range(repeats):
+                    start = time.perf_counter()
+                    q, _ = net.step(x, h)
+                    q.argmax(-1)
+                    times.append(time.perf_counter() - start)
+                per_agent[kind] = statistics.median(times) * 1e6
+            slot_times = []
+            for _ in range(max(repeats // 5, 20)):
+                start = time.perf_counter()
+                for kind, net in agents:
+                    for i in range(obs[kind].shape[0]):
+                        q, _ = net.step(obs[kind][i : i + 1], net.initial_state(1))
+                        q.argmax(-1)
+                slot_times.append(time.perf_counter() - start)
+    finally:
+        torch.set_num_threads(threads)
+    result = {f"{k}_agent_us": v for k, v in per_agent.items()}
+    result["agent_us"] = max(per_agent.values())
+    result["team_slot_us"] = statistics.median(slot_times) * 1e6
+    return result
+
+
+def summarize(results: list[tuple[Scenario, Plan, Metrics]]) -> dict:
+    values = [m.fairness_weighted_gbit for _, _, m in results]
+    return {
+        "episodes": len(values),
+        "fairness_weighted_gbit_mean": statistics.mean(values),
+        "fairness_weighted_gbit_std": statistics.pstdev(values),
+        "total_gbit_mean": statistics.mean(m.total_gbit for _, _, m in results),
+        "final_jain_mean": statistics.mean(m.final_jain for _, _, m in results),
+        "collisions": sum(m.collisions for _, _, m in results),
+        "plans_with_violations": sum(bool(m.violations) for _, _, m in results),
+        "per_episode_gbit": values,
+    }
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = ArgumentParser(prog="python -m marl.evaluate", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--checkpoint", required=True)
+    parser.add_argument("--scenario", default="scenarios/paper.yaml")
+    parser.add_argument("--episodes", type=int, default=20)
+    parser.add_argument("--seed", type=int, default=1000, help="first layout seed")
+    parser.add_argument("--json", action="store_true")
+    parser.add_argument("--save-plans", help="write each episode's plan .npz here")
+    args = parser.parse_args(argv)
+    if args.episodes < 1:
+        raise ValueError(f"--episodes: must be >= 1, got {args.episodes}")
+    if args.seed < 0:
+        raise ValueError(f"--seed: must be >= 0, got {args.seed}")
+    scenario = load_scenario(args.scenario)
+    policy = load_policy(args.checkpoint)
+    seeds = list(range(args.seed, args.seed + args.episodes))
+    results = rollout_plans(policy, scenario, seeds)
+    report = summarize(results)
+    report.update(
+        checkpoint=args.checkpoint,
+        algo=policy.config.algo,
+        scheme=policy.config.scheme,
+        seeds=[seeds[0], seeds[-1]],
+        latency=decision_latency(policy, scenario),
+    )
+    if args.save_plans:
+        for (sc, plan, _), seed in zip(results, seeds, strict=True):
+            plan.save(Path(args.save_plans) / f"plan_seed{seed}.npz")
+    if args.json:
+        print(json.dumps(report))
+        return 0
+    lat = report["latency"]
+    print(
+        f"{report['algo']}/{report['scheme']} on {report['episodes']} layouts (seeds "
+        f"{seeds[0]}-{seeds[-1]}): Gamma_f {report['fairness_weighted_gbit_mean']:.2f} "
+        f"+- {report['fairness_weighted_gbit_std']:.2f} Gbit, total "
+        f"{report['total_gbit_mean']:.2f} Gbit, final Jain {report['final_jain_mean']:.3f}, "
+        f"collisions {report['collisions']}, plans with violations "
+        f"{report['plans_with_violations']}"
+    )
+    print(
+        f"decision latency: {lat['agent_us']:.0f} us per agent, "
+        f"{lat['team_slot_us']:.0f} us per team slot (batch 1, one CPU thread)"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(run_cli(main))

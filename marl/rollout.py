@@ -1,0 +1,110 @@
+"""Acting: distributed execution (each agent on its own observation and GRU state) and the
+collection of whole episodes from the batched UplinkEnv into an EpisodeBatch.
+
+Agents of one type are evaluated together as rows of one batch purely for speed; each row
+sees only its own observation and its own hidden state, so an agent's decision never depends
+on another agent's observation (tested).
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from env import UplinkEnv
+from marl.buffer import EpisodeBatch
+
+# Evaluation layouts come from this seed range, which training's collection seeds never reach.
+EVAL_SEED = 2**62
+
+
+def observations(out) -> dict[str, torch.Tensor]:
+    obs = {"uav": out.uav_obs}
+    if out.user_obs.shape[1]:
+        obs["user"] = out.user_obs
+    return obs
+
+
+def availability(out) -> dict[str, torch.Tensor]:
+    avail = {"uav": out.uav_avail > 0}
+    if out.user_obs.shape[1]:
+        avail["user"] = out.user_avail > 0
+    return avail
+
+
+class Team:
+    """The deployed policy: per-type Q-networks acting greedily (eq. (27)) or epsilon-greedily."""
+
+    def __init__(self, agents: nn.ModuleDict) -> None:
+        self.agents = agents
+
+    def initial_state(self, batch: int, counts: dict[str, int]) -> dict[str, torch.Tensor]:
+        return {k: net.initial_state(batch * counts[k]) for k, net in self.agents.items()}
+
+    @torch.no_grad()
+    def act(
+        self,
+        obs: dict[str, torch.Tensor],
+        avail: dict[str, torch.Tensor],
+        hidden: dict[str, torch.Tensor],
+        epsilon: float = 0.0,
+        generator: torch.Generator | None = None,
+    ) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:
+        """obs [B, N, D] per type -> (actions [B, N], new hidden) per type."""
+        actions, new_hidden = {}, {}
+        for kind, net in self.agents.items():
+            b, n, d = obs[kind].shape
+            q, new_hidden[kind] = net.step(obs[kind].reshape(b * n, d), hidden[kind])
+            q = q.view(b, n, -1).masked_fill(~avail[kind], -torch.inf)
+            greedy = q.argmax(-1)
+            if epsilon > 0:
+                explore = torch.rand(b, n, generator=generator) < epsilon
+                flat = avail[kind].reshape(b * n, -1).float()
+                random = torch.multinomial(flat, 1, generator=generator).view(b, n)
+                greedy = torch.where(explore, random, greedy)
+            actions[kind] = greedy
+        return actions, new_hidden
+
+
+def run_episodes(
+    env: UplinkEnv,
+    team: Team,
+    seed: int,
+    epsilon=lambda t: 0.0,
+    generator: torch.Generator | None = None,
+    uav_start=None,
+    user_xy=None,
+) -> EpisodeBatch:
+    """Play env.num_envs whole episodes; epsilon(t) gives the exploration rate at slot t."""
+    horizon, b = env.scenario.horizon, env.num_envs
+    out = env.reset(seed=seed, uav_start=uav_start, user_xy=user_xy)
+    counts = {"uav": env.num_uavs, "user": env.num_user_agents}
+    hidden = team.initial_state(b, counts)
+    obs_seq = {k: [] for k in team.agents}
+    avail_seq = {k: [] for k in team.agents}
+    act_seq = {k: [] for k in team.agents}
+    states, rewards = [], []
+    for t in range(horizon):
+        obs, avail = observations(out), availability(out)
+        for k in team.agents:
+            obs_seq[k].append(obs[k])
+            avail_seq[k].append(avail[k])
+        states.append(out.state)
+        actions, hidden = team.act(obs, avail, hidden, epsilon(t), generator)
+        for k in team.agents:
+            act_seq[k].append(actions[k])
+        out = env.step(actions["uav"], actions.get("user"))
+        rewards.append(out.reward)
+    obs, avail = observations(out), availability(out)
+    for k in team.agents:
+        obs_seq[k].append(obs[k])
+        avail_seq[k].append(avail[k])
+    states.append(out.state)
+    return EpisodeBatch(
+        obs={k: torch.stack(v, 1) for k, v in obs_seq.items()},
+        avail={k: torch.stack(v, 1) for k, v in avail_seq.items()},
+        actions={k: torch.stack(v, 1) for k, v in act_seq.items()},
+        state=torch.stack(states, 1),
+        reward=torch.stack(rewards, 1).float(),
+        filled=torch.ones(b, horizon),
+    )

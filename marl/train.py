@@ -1,0 +1,328 @@
+"""Centralized training (Algorithm 1): `python -m marl.train --scenario scenarios/paper.yaml
+--algo hc_qmix --scheme tapc [--episodes N | --minutes M] [--num-envs K] [--seed S]
+[--run-dir runs/NAME] [--resume] [--device cpu|cuda]` and every field of `TrainConfig`.
+
+Writes `checkpoint.pt` (atomically, every few minutes, at the end and on SIGINT/SIGTERM),
+TensorBoard scalars (`charts/`, `losses/`) and `metrics.csv` into the run directory.
+The replay buffer is not checkpointed: a resumed run refills it before updating again.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import csv
+import dataclasses
+import inspect
+import math
+import random
+import signal
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from env import UplinkEnv, load_scenario
+from env.cli import ArgumentParser, run_cli
+from env.scenario import to_dict
+from marl.buffer import EpisodeBuffer
+from marl.checkpoint import (
+    CheckpointError,
+    load_checkpoint,
+    rng_state,
+    save_checkpoint,
+    set_rng_state,
+)
+from marl.config import TrainConfig
+from marl.learner import ValueDecompositionLearner, build_agents, build_mixer
+from marl.rollout import EVAL_SEED, Team, run_episodes
+
+CSV_FIELDS = (
+    "episodes",
+    "slots",
+    "updates",
+    "epsilon",
+    "loss",
+    "train_gamma_f_gbit",
+    "eval_gamma_f_gbit",
+    "wall_s",
+)
+
+
+def make_env(config: TrainConfig, scenario, num_envs: int) -> UplinkEnv:
+    return UplinkEnv(
+        scenario,
+        num_envs=num_envs,
+        scheme=config.scheme,
+        device=config.device,
+        obs_agent_id=config.obs_agent_id,
+        obs_time=config.obs_time,
+    )
+
+
+class Trainer:
+    """Collects episodes with epsilon-greedy local policies, learns from the episode buffer."""
+
+    def __init__(self, config: TrainConfig) -> None:
+        self.config = config
+        if config.threads:
+            torch.set_num_threads(config.threads)
+        self.scenario = load_scenario(config.scenario)
+        random.seed(config.seed)
+        np.random.seed(config.seed % 2**32)
+        torch.manual_seed(config.seed)
+        self.env = make_env(config, self.scenario, config.num_envs)
+        self.eval_env = make_env(config, self.scenario, config.eval_episodes)
+        agents = build_agents(self.env, config)
+        groups = [self.env.num_uavs, self.env.num_user_agents]
+        mixer = build_mixer(config.algo, groups, self.env.state_dim, config)
+        self.learner = ValueDecompositionLearner(agents, mixer, config)
+        self.team = Team(self.learner.agents)
+        shapes = {"uav": (self.env.num_uavs, self.env.uav_obs_dim, self.env.layout.num_uav_actions)}
+        if self.env.num_user_agents:
+            shapes["user"] = (
+                self.env.num_user_agents,
+                self.env.user_obs_dim,
+                self.env.layout.num_user_actions,
+            )
+        self.buffer = EpisodeBuffer(
+            config.buffer_episodes, self.scenario.horizon, shapes, self.env.state_dim
+        )
+        self.generator = torch.Generator().manual_seed(config.seed)
+        self.counters = {
+            "episodes": 0,
+            "slots": 0,
+            "collections": 0,
+            "last_target_episode": 0,
+            "last_eval_episode": 0,
+            "wall_s": 0.0,
+        }
+        self.evaluations: list[list[float]] = []  # [episodes, eval Gamma_f]
+        self.stop_requested = False
+
+    # ----------------------------------------------------------------- schedule
+    def epsilon(self, slots: int) -> float:
+        cfg = self.config
+        frac = min(slots / max(cfg.epsilon_anneal_slots, 1), 1.0)
+        return cfg.epsilon_start + frac * (cfg.epsilon_end - cfg.epsilon_start)
+
+    # ----------------------------------------------------------------- checkpoints
+    def state_dict(self) -> dict[str, Any]:
+        learner = self.learner
+        return {
+            "config": self.config.to_dict(),
+            "scenario": to_dict(self.scenario),
+            "agents": learner.agents.state_dict(),
+            "target_agents": learner.target_agents.state_dict(),
+            "mixer": learner.mixer.state_dict(),
+            "target_mixer": learner.target_mixer.state_dict(),
+            "optimizer": learner.optimizer.state_dict(),
+            "updates": learner.updates,
+            "counters": dict(self.counters),
+            "evaluations": self.evaluations,
+            "rng": rng_state(),
+            "generator": self.generator.get_state(),
+        }
+
+    def load_state_dict(self, data: dict[str, Any]) -> None:
+        learner = self.learner
+        try:
+            learner.agents.load_state_dict(data["agents"])
+            learner.target_agents.load_state_dict(data["target_agents"])
+            learner.mixer.load_state_dict(data["mixer"])
+            learner.target_mixer.load_state_dict(data["target_mixer"])
+            learner.optimizer.load_state_dict(data["optimizer"])
+        except (KeyError, RuntimeError) as exc:
+            raise CheckpointError(f"checkpoint does not match these settings: {exc}") from None
+        learner.updates = int(data["updates"])
+        self.counters.update(data["counters"])
+        self.evaluations = [list(e) for e in data["evaluations"]]
+        set_rng_state(data["rng"])
+        self.generator.set_state(data["generator"])
+
+    @property
+    def checkpoint_path(self) -> Path:
+        return Path(self.config.run_dir) / "checkpoint.pt"
+
+    def save(self) -> None:
+        save_checkpoint(self.checkpoint_path, self.state_dict())
+
+    # ----------------------------------------------------------------- steps
+    def collect(self) -> float:
+        """Play num_envs episodes, store them; returns their mean Gamma_f (Gbit)."""
+        k = self.config.num_envs
+        base_slots = self.counters["slots"]
+        seed = self.config.seed * 10**9 + self.counters["collections"]
+        batch = run_episodes(
+            self.env,
+            self.team,
+            seed=seed,
+            epsilon=lambda t: self.epsilon(base_slots + t * k),
+            generator=self.generator,
+        )
+        self.buffer.add(batch)
+        self.counters["collections"] += 1
+        self.counters["episodes"] += k
+        self.counters["slots"] += k * self.scenario.horizon
+        return float(self.env.fairness_weighted.mean()) / 1e9
+
+    def evaluate(self) -> float:
+        """Greedy distributed execution on the fixed evaluation seeds; mean Gamma_f (Gbit)."""
+        run_episodes(self.eval_env, self.team, seed=EVAL_SEED)
+        return float(self.eval_env.fairness_weighted.mean()) / 1e9
+
+    def finished(self, start: float) -> bool:
+        cfg = self.config
+        if self.stop_requested:
+            return True
+        if cfg.episodes is not None and self.counters["episodes"] >= cfg.episodes:
+            return True
+        elapsed = self.counters["wall_s"] + time.perf_counter() - start
+        return cfg.minutes is not None and elapsed >= cfg.minutes * 60
+
+    def run(self) -> dict[str, Any]:
+        cfg = self.config
+        run_dir = Path(cfg.run_dir)
+        run_dir.mkdir(parents=True, exist_ok=True)
+        if cfg.resume:
+            self.load_state_dict(load_checkpoint(self.checkpoint_path))
+        from torch.utils.tensorboard import SummaryWriter
+
+        writer = SummaryWriter(str(run_dir / "tb"))
+        csv_path = run_dir / "metrics.csv"
+        new_csv = not csv_path.exists() or not cfg.resume
+        csv_file = open(csv_path, "w" if new_csv else "a", newline="")
+        log = csv.DictWriter(csv_file, CSV_FIELDS)
+        if new_csv:
+            log.writeheader()
+        previous = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+
+        def request_stop(signum, frame):
+            self.stop_requested = True
+
+        for s in previous:
+            signal.signal(s, request_stop)
+        start = time.perf_counter()
+        last_save = start
+        bar = tqdm(total=cfg.episodes, initial=self.counters["episodes"], unit="ep", disable=None)
+        last_eval = self.evaluations[-1][1] if self.evaluations else math.nan
+        try:
+            while not self.finished(start):
+                train_value = self.collect()
+                info = {"loss": math.nan}
+                if self.buffer.size >= cfg.batch_episodes:
+                    for _ in range(cfg.updates_per_collection):
+                        batch = self.buffer.sample(cfg.batch_episodes, self.generator)
+                        info = self.learner.train_step(batch.to(cfg.device))
+                episodes = self.counters["episodes"]
+                if episodes - self.counters["last_target_episode"] >= cfg.target_update_episodes:
+                    self.learner.update_targets()
+                    self.counters["last_target_episode"] = episodes
+                evaluated = episodes - self.counters["last_eval_episode"] >= cfg.eval_every_episodes
+                evaluated = evaluated or self.finished(start)
+                if evaluated:
+                    last_eval = self.evaluate()
+                    self.evaluations.append([episodes, last_eval])
+                    self.counters["last_eval_episode"] = episodes
+                    writer.add_scalar("charts/eval_gamma_f_gbit", last_eval, episodes)
+                wall = self.counters["wall_s"] + time.perf_counter() - start
+                eps = self.epsilon(self.counters["slots"])
+                writer.add_scalar("charts/train_gamma_f_gbit", train_value, episodes)
+                writer.add_scalar("charts/epsilon", eps, episodes)
+                if not math.isnan(info["loss"]):
+                    writer.add_scalar("losses/td_loss", info["loss"], episodes)
+                    writer.add_scalar("losses/grad_norm", info["grad_norm"], episodes)
+                    writer.add_scalar("losses/q_taken_mean", info["q_taken_mean"], episodes)
+                log.writerow(
+                    {
+                        "episodes": episodes,
+                        "slots": self.counters["slots"],
+                        "updates": self.learner.updates,
+                        "epsilon": round(eps, 4),
+                        "loss": info["loss"],
+                        "train_gamma_f_gbit": round(train_value, 4),
+                        "eval_gamma_f_gbit": round(last_eval, 4) if evaluated else "",
+                        "wall_s": round(wall, 2),
+                    }
+                )
+                csv_file.flush()
+                bar.update(cfg.num_envs)
+                bar.set_postfix(
+                    eps=f"{eps:.2f}", eval=f"{last_eval:.1f}", train=f"{train_value:.1f}"
+                )
+                if time.perf_counter() - last_save >= cfg.checkpoint_minutes * 60:
+                    self.counters["wall_s"] += time.perf_counter() - start
+                    start = last_save = time.perf_counter()
+                    self.save()
+        finally:
+            self.counters["wall_s"] += time.perf_counter() - start
+            self.save()
+            bar.close()
+            writer.close()
+            csv_file.close()
+            for s, handler in previous.items():
+                signal.signal(s, handler)
+        return {
+            "episodes": self.counters["episodes"],
+            "updates": self.learner.updates,
+            "wall_s": self.counters["wall_s"],
+            "eval_gamma_f_gbit": last_eval,
+            "interrupted": self.stop_requested,
+        }
+
+
+def _field_help() -> dict[str, str]:
+    """The docstring under each TrainConfig field, for --help."""
+    tree = ast.parse(inspect.getsource(TrainConfig))
+    body = tree.body[0].body
+    out = {}
+    for node, nxt in zip(body, body[1:], strict=False):
+        if isinstance(node, ast.AnnAssign) and isinstance(nxt, ast.Expr):
+            if isinstance(nxt.value, ast.Constant) and isinstance(nxt.value.value, str):
+                out[node.target.id] = nxt.value.value
+    return out
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = ArgumentParser(prog="python -m marl.train", description=__doc__.split("\n\n")[0])
+    helps = _field_help()
+    for field in dataclasses.fields(TrainConfig):
+        flag = "--" + field.name.replace("_", "-")
+        default = field.default
+        if isinstance(default, bool):
+            parser.add_argument(
+                flag,
+                action=argparse.BooleanOptionalAction,
+                default=default,
+                help=helps.get(field.name),
+            )
+            continue
+        kind = {"episodes": int, "minutes": float}.get(field.name, type(default))
+        parser.add_argument(flag, type=kind, default=default, help=helps.get(field.name))
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    config = TrainConfig(**vars(args))
+    if config.episodes is None and config.minutes is None:
+        raise ValueError("give a budget: --episodes N or --minutes M")
+    if config.device.startswith("cuda") and not torch.cuda.is_available():
+        raise ValueError(f"--device: {config.device!r} requested but CUDA is not available")
+    summary = Trainer(config).run()
+    print(
+        f"trained {summary['episodes']} episodes, {summary['updates']} updates in "
+        f"{summary['wall_s']:.0f} s; last evaluation {summary['eval_gamma_f_gbit']:.2f} Gbit; "
+        f"checkpoint {Path(config.run_dir) / 'checkpoint.pt'}",
+        file=sys.stderr,
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(run_cli(main))

@@ -1,0 +1,259 @@
+"""HC-QMIX and its family: monotone mixing, decentralized execution, masking, checkpoints, CLI."""
+
+import csv
+import json
+import subprocess
+import sys
+
+import pytest
+import torch
+
+from env import Scenario, UplinkEnv
+from marl.buffer import EpisodeBuffer
+from marl.checkpoint import CheckpointError, load_checkpoint
+from marl.config import TrainConfig
+from marl.evaluate import load_policy, rollout_plans
+from marl.learner import ValueDecompositionLearner, agent_q_values, build_agents, build_mixer
+from marl.mixers import QMixer, count_mixing_networks
+from marl.rollout import Team, run_episodes
+from marl.train import Trainer
+
+from .conftest import ROOT
+
+
+def small_config(tmp_path, **kw):
+    base = dict(
+        scenario=str(ROOT / "scenarios" / "tiny.yaml"),
+        episodes=16,
+        num_envs=4,
+        hidden=16,
+        batch_episodes=4,
+        buffer_episodes=32,
+        eval_episodes=3,
+        eval_every_episodes=8,
+        run_dir=str(tmp_path / "run"),
+    )
+    base.update(kw)
+    return TrainConfig(**base)
+
+
+def test_mixer_is_monotone_in_every_agent_q():
+    torch.manual_seed(0)
+    mixer = QMixer(num_agents=9, state_dim=53)
+    q = torch.randn(16, 5, 9, requires_grad=True)
+    state = torch.randn(16, 5, 53)
+    (grad,) = torch.autograd.grad(mixer(q, state).sum(), q)
+    assert (grad >= 0).all() and (grad > 0).any()
+
+
+def test_hc_qmix_has_one_mixer_and_per_group_qmix_two(tiny):
+    cfg = TrainConfig()
+    assert count_mixing_networks(build_mixer("hc_qmix", [2, 3], 20, cfg)) == 1
+    assert count_mixing_networks(build_mixer("qmix", [2, 3], 20, cfg)) == 2
+    q = torch.randn(2, 4, 5)
+    assert torch.allclose(build_mixer("vdn", [2, 3], 20, cfg)(q, None), q.sum(-1, keepdim=True))
+
+
+def test_execution_is_decentralized(tiny):
+    env = UplinkEnv(tiny, num_envs=1)
+    torch.manual_seed(0)
+    team = Team(build_agents(env, TrainConfig(hidden=16)))
+    out = env.reset(seed=0)
+    obs = {"uav": out.uav_obs, "user": out.user_obs}
+    avail = {"uav": out.uav_avail > 0, "user": out.user_avail > 0}
+    hidden = team.initial_state(1, {"uav": 2, "user": 3})
+    base, _ = team.act(obs, avail, hidden)
+    for kind, n in (("uav", 2), ("user", 3)):
+        for other in range(n):
+            changed = {k: v.clone() for k, v in obs.items()}
+            changed[kind][0, other] = torch.rand_like(changed[kind][0, other]) * 5
+            acts, _ = team.act(changed, avail, hidden)
+            for k2, a in acts.items():
+                for i in range(a.shape[1]):
+                    if (k2, i) != (kind, other):
+                        assert a[0, i] == base[k2][0, i]
+
+
+def make_learner(tiny, **kw):
+    env = UplinkEnv(tiny, num_envs=4)
+    cfg = TrainConfig(hidden=16, **kw)
+    torch.manual_seed(0)
+    agents = build_agents(env, cfg)
+    mixer = build_mixer("hc_qmix", [2, 3], env.state_dim, cfg)
+    learner = ValueDecompositionLearner(agents, mixer, cfg)
+    batch = run_episodes(env, Team(agents), seed=0, epsilon=lambda t: 1.0)
+    return learner, batch
+
+
+@pytest.mark.parametrize("td_lambda", [0.0, 0.6])
+def test_padded_slots_do_not_enter_the_loss(tiny, td_lambda):
+    learner, batch = make_learner(tiny, td_lambda=td_lambda)
+    batch.filled[:, 12:] = 0.0
+    base, _ = learner.loss(batch)
+    batch.reward[:, 12:] = 1e6
+    for k in batch.actions:
+        batch.actions[k][:, 12:] = 0
+        batch.obs[k][:, 13:] = 99.0
+    batch.state[:, 13:] = -99.0
+    changed, _ = learner.loss(batch)
+    assert float(changed.detach()) == pytest.approx(float(base.detach()), rel=1e-6)
+    batch.reward[:, 5] += 10.0  # a filled slot does count
+    assert float(learner.loss(batch)[0].detach()) != pytest.approx(float(base.detach()), rel=1e-3)
+
+
+def test_buffer_round_trips_episodes(tiny):
+    learner, batch = make_learner(tiny)
+    shapes = {k: (v.shape[2], v.shape[3], batch.avail[k].shape[-1]) for k, v in batch.obs.items()}
+    buf = EpisodeBuffer(6, tiny.horizon, shapes, batch.state.shape[-1])
+    buf.add(batch)
+    buf.add(batch)
+    assert buf.size == 6
+    sample = buf.sample(4, torch.Generator().manual_seed(0))
+    assert sample.obs["uav"].shape == (4, tiny.horizon + 1, 2, batch.obs["uav"].shape[-1])
+
+
+def test_cli_smoke_writes_checkpoint_tensorboard_and_csv(tmp_path):
+    run = tmp_path / "run"
+    args = [
+        "--scenario",
+        "scenarios/tiny.yaml",
+        "--episodes",
+        "12",
+        "--num-envs",
+        "4",
+        "--hidden",
+        "16",
+        "--batch-episodes",
+        "4",
+        "--eval-episodes",
+        "2",
+        "--eval-every-episodes",
+        "8",
+        "--run-dir",
+        str(run),
+    ]
+    proc = subprocess.run(
+        [sys.executable, "-m", "marl.train", *args], capture_output=True, text=True, cwd=ROOT
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert (run / "checkpoint.pt").is_file()
+    assert list((run / "tb").glob("events.out.tfevents.*"))
+    rows = list(csv.DictReader(open(run / "metrics.csv")))
+    assert [int(r["episodes"]) for r in rows] == [4, 8, 12]
+    assert rows[-1]["eval_gamma_f_gbit"] != ""
+    ev = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "marl.evaluate",
+            "--checkpoint",
+            str(run / "checkpoint.pt"),
+            "--scenario",
+            "scenarios/tiny.yaml",
+            "--episodes",
+            "3",
+            "--json",
+            "--save-plans",
+            str(tmp_path / "plans"),
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
+    assert ev.returncode == 0, ev.stderr
+    report = json.loads(ev.stdout)
+    assert report["episodes"] == 3 and report["latency"]["agent_us"] > 0
+    assert len(list((tmp_path / "plans").glob("*.npz"))) == 3
+
+
+def test_checkpoint_round_trip_reproduces_q_values(tmp_path):
+    trainer = Trainer(small_config(tmp_path, episodes=8))
+    trainer.run()
+    policy = load_policy(trainer.checkpoint_path)
+    env = UplinkEnv(trainer.scenario, num_envs=2)
+    out = env.reset(seed=3)
+    obs = {"uav": out.uav_obs.unsqueeze(1), "user": out.user_obs.unsqueeze(1)}
+    before = agent_q_values(trainer.learner.agents, obs)
+    after = agent_q_values(policy.team.agents, obs)
+    for k in before:
+        assert torch.equal(before[k], after[k])
+
+
+def test_resume_continues_the_counters(tmp_path):
+    first = Trainer(small_config(tmp_path, episodes=8))
+    first.run()
+    updates = first.learner.updates
+    assert updates > 0
+    second = Trainer(small_config(tmp_path, episodes=16, resume=True))
+    summary = second.run()
+    assert summary["episodes"] == 16
+    assert second.learner.updates > updates
+    data = load_checkpoint(second.checkpoint_path)
+    assert data["counters"]["episodes"] == 16 and data["counters"]["collections"] == 4
+
+
+def test_a_corrupt_checkpoint_is_a_clear_error(tmp_path):
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"garbage")
+    with pytest.raises(CheckpointError, match="not a readable checkpoint"):
+        load_checkpoint(bad)
+    proc = subprocess.run(
+        [sys.executable, "-m", "marl.evaluate", "--checkpoint", str(bad)],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
+    assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1
+    torch.save({"weights": torch.zeros(2)}, tmp_path / "other.pt")
+    with pytest.raises(CheckpointError, match="not a uav-uplink-marl/1 checkpoint"):
+        load_checkpoint(tmp_path / "other.pt")
+
+
+def test_bad_training_input_is_one_line(tmp_path):
+    with pytest.raises(ValueError, match="--algo: unknown value 'qmax'"):
+        TrainConfig(algo="qmax")
+    proc = subprocess.run(
+        [sys.executable, "-m", "marl.train", "--scenario", "scenarios/tiny.yaml"],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
+    assert proc.returncode == 2 and "give a budget" in proc.stderr
+
+
+def test_short_training_on_one_uav_one_user_beats_random(tmp_path):
+    path = tmp_path / "one.yaml"
+    path.write_text("num_uavs: 1\nnum_users: 1\narea: 1000.0\nhorizon: 20\nsense_range: 2000.0\n")
+    cfg = small_config(
+        tmp_path,
+        scenario=str(path),
+        episodes=480,
+        num_envs=16,
+        hidden=32,
+        batch_episodes=16,
+        epsilon_anneal_slots=4000,
+        target_update_episodes=64,
+        updates_per_collection=2,
+        eval_every_episodes=10_000,
+        lr=1e-3,
+        seed=0,
+    )
+    trainer = Trainer(cfg)
+    trainer.run()
+    scenario = Scenario(num_uavs=1, num_users=1, area=1000.0, horizon=20, sense_range=2000.0)
+    policy = load_policy(trainer.checkpoint_path)
+    seeds = list(range(100, 120))
+    learned = [m.fairness_weighted_gbit for _, _, m in rollout_plans(policy, scenario, seeds)]
+    env = UplinkEnv(scenario, num_envs=len(seeds))
+    layouts = [scenario.replace(seed=s).layout() for s in seeds]
+    run_episodes(
+        env,
+        policy.team,
+        seed=0,
+        epsilon=lambda t: 1.0,
+        generator=torch.Generator().manual_seed(0),
+        uav_start=torch.tensor([lay[0] for lay in layouts]),
+        user_xy=torch.tensor([lay[1] for lay in layouts]),
+    )
+    random_value = float(env.fairness_weighted.mean()) / 1e9
+    assert sum(learned) / len(learned) > 1.5 * random_value
