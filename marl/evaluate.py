@@ -175,7 +175,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         latency=decision_latency(policy, scenario),
     )
     if args.save_plans:
-        for (sc, plan, _), seed in zip(results, seeds, strict=True):
+        for (_, plan, _), seed in zip(results, seeds, strict=True):
             plan.save(Path(args.save_plans) / f"plan_seed{seed}.npz")
     if args.json:
         print(json.dumps(report))
