@@ -83,7 +83,7 @@ def run_comparison(
     scenario: Scenario,
     seeds: Sequence[int],
     checkpoints: dict[str, str | Path],
-    solver_settings: SolverSettings = SolverSettings(),
+    solver_settings: SolverSettings | None = None,
     progress: Callable[[str], None] = lambda line: None,
 ) -> Comparison:
     """Every method on every seed's layout, all scored by the same evaluator."""
@@ -99,7 +99,7 @@ def run_comparison(
 
     for seed in seeds:
         sc = scenario.replace(seed=seed)
-        result = solve_scenario(sc, solver_settings)
+        result = solve_scenario(sc, solver_settings or SolverSettings())
         solver_wall[seed] = result.wall_s
         bounds[seed] = upper_bound_gbit(sc)
         record(SOLVER, seed, result.plan, result.metrics)
@@ -121,9 +121,8 @@ def run_comparison(
             record(name, sc.seed, plan, m)
         latency[name] = decision_latency(policy, scenario)
         mean = statistics.mean(metrics[name][s].fairness_weighted_gbit for s in seeds)
-        progress(
-            f"{name}: {mean:.1f} Gbit mean over {len(seeds)} seeds ({time.perf_counter() - start:.1f} s)"
-        )
+        elapsed = time.perf_counter() - start
+        progress(f"{name}: {mean:.1f} Gbit mean over {len(seeds)} seeds ({elapsed:.1f} s)")
 
     rows = []
     for method, per_seed in metrics.items():
@@ -193,7 +192,7 @@ def format_table(c: Comparison) -> str:
     for m in marl:
         e = c.summary[m]
         lines.append(
-            f"{m}: one solve of BCD/SCA takes as long as {e['solver_time_over_slot_decision']:,.0f} "
+            f"{m}: one BCD/SCA solve takes as long as {e['solver_time_over_slot_decision']:,.0f} "
             f"team decisions ({e['solver_time_over_episode_decisions']:,.0f} whole episodes); "
             f"one agent decides in {e['agent_latency_us']:.0f} us"
         )
@@ -281,9 +280,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     def progress(line: str) -> None:
         print(line, file=sys.stderr, flush=True)
 
-    progress(
-        f"comparing {', '.join([SOLVER, *checkpoints, 'hover_centres', 'hover_start'])} on seeds {args.seeds}"
-    )
+    methods = ", ".join([SOLVER, *checkpoints, "hover_centres", "hover_start"])
+    progress(f"comparing {methods} on seeds {args.seeds}")
     comparison = run_comparison(scenario, seeds, checkpoints, progress=progress)
     files = write_outputs(comparison, args.out)
     if args.json:
