@@ -8,7 +8,7 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
-ALGOS = ("hc_qmix", "qmix", "vdn", "idqn")
+ALGOS = ("hc_qmix", "qmix", "vdn", "idqn", "maddpg")
 SCHEMES = ("tapc", "tpc", "tc", "fdma_tac")
 
 
@@ -17,7 +17,7 @@ class TrainConfig:
     scenario: str = "scenarios/paper.yaml"
     """scenario YAML; every episode draws a fresh layout from it (Section 6.1)"""
     algo: str = "hc_qmix"
-    """hc_qmix (one mixer over all agents), qmix (one per group), vdn, idqn"""
+    """hc_qmix (one mixer over all agents), qmix (one per group), vdn, idqn, maddpg"""
     scheme: str = "tapc"
     """tapc, tpc, tc, fdma_tac (SPEC.md "Schemes")"""
     episodes: int | None = None
@@ -91,6 +91,11 @@ class TrainConfig:
             raise ValueError(f"--gamma: must be in (0, 1], got {self.gamma}")
         if self.batch_episodes > self.buffer_episodes:
             raise ValueError("--batch-episodes: must not exceed --buffer-episodes")
+
+    @property
+    def agent_ids(self) -> bool:
+        """MADDPG's actors are shared within a type and take the agent id as input."""
+        return self.obs_agent_id or self.algo == "maddpg"
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)

@@ -28,7 +28,7 @@ from env.scenario import from_dict
 from marl.checkpoint import CheckpointError, load_checkpoint
 from marl.config import TrainConfig
 from marl.learner import build_agents
-from marl.rollout import Team, run_episodes
+from marl.rollout import Team, make_env, run_episodes
 
 
 @dataclasses.dataclass
@@ -40,13 +40,7 @@ class Policy:
     trained_on: Scenario
 
     def make_env(self, scenario: Scenario, num_envs: int) -> UplinkEnv:
-        return UplinkEnv(
-            scenario,
-            num_envs=num_envs,
-            scheme=self.config.scheme,
-            obs_agent_id=self.config.obs_agent_id,
-            obs_time=self.config.obs_time,
-        )
+        return make_env(self.config, scenario, num_envs)
 
 
 def load_policy(path: str | Path) -> Policy:
@@ -54,10 +48,7 @@ def load_policy(path: str | Path) -> Policy:
     try:
         config = TrainConfig.from_dict(data["config"])
         trained_on = from_dict(data["scenario"])
-        env = UplinkEnv(
-            trained_on, 1, config.scheme, obs_agent_id=config.obs_agent_id, obs_time=config.obs_time
-        )
-        agents = build_agents(env, config)
+        agents = build_agents(make_env(config, trained_on, 1), config)
         agents.load_state_dict(data["agents"])
     except (KeyError, RuntimeError, TypeError) as exc:
         raise CheckpointError(f"{path}: checkpoint content does not fit ({exc})") from None
@@ -82,7 +73,10 @@ def rollout_plans(
     check_compatible(policy, scenario)
     scenarios = [scenario.replace(seed=s) for s in seeds]
     layouts = [s.layout() for s in scenarios]
-    env = policy.make_env(scenario, len(seeds))
+    # The policy observes with the sensing range it was trained with (e.g. full sensing);
+    # the physics, and the scoring, are the scenario's.
+    sensing = scenario.replace(sense_range=policy.trained_on.sense_range)
+    env = policy.make_env(sensing, len(seeds))
     run_episodes(
         env,
         policy.team,

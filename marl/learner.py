@@ -120,6 +120,24 @@ class ValueDecompositionLearner:
         }
         return loss, info
 
+    def state_dict(self) -> dict:
+        return {
+            "agents": self.agents.state_dict(),
+            "target_agents": self.target_agents.state_dict(),
+            "mixer": self.mixer.state_dict(),
+            "target_mixer": self.target_mixer.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "updates": self.updates,
+        }
+
+    def load_state_dict(self, data: dict) -> None:
+        self.agents.load_state_dict(data["agents"])
+        self.target_agents.load_state_dict(data["target_agents"])
+        self.mixer.load_state_dict(data["mixer"])
+        self.target_mixer.load_state_dict(data["target_mixer"])
+        self.optimizer.load_state_dict(data["optimizer"])
+        self.updates = int(data["updates"])
+
     def train_step(self, batch: EpisodeBatch) -> dict[str, float]:
         loss, info = self.loss(batch)
         self.optimizer.zero_grad(set_to_none=True)

@@ -11,11 +11,24 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from env import UplinkEnv
+from env import Scenario, UplinkEnv
 from marl.buffer import EpisodeBatch
+from marl.config import TrainConfig
 
 # Evaluation layouts come from this seed range, which training's collection seeds never reach.
 EVAL_SEED = 2**62
+
+
+def make_env(config: TrainConfig, scenario: Scenario, num_envs: int) -> UplinkEnv:
+    """The batched env a policy of `config` plays: its scheme and observation options."""
+    return UplinkEnv(
+        scenario,
+        num_envs=num_envs,
+        scheme=config.scheme,
+        device=config.device,
+        obs_agent_id=config.agent_ids,
+        obs_time=config.obs_time,
+    )
 
 
 def observations(out) -> dict[str, torch.Tensor]:

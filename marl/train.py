@@ -40,7 +40,8 @@ from marl.checkpoint import (
 )
 from marl.config import TrainConfig
 from marl.learner import ValueDecompositionLearner, build_agents, build_mixer
-from marl.rollout import EVAL_SEED, Team, run_episodes
+from marl.maddpg import MADDPGLearner
+from marl.rollout import EVAL_SEED, Team, make_env, run_episodes
 
 CSV_FIELDS = (
     "episodes",
@@ -54,15 +55,15 @@ CSV_FIELDS = (
 )
 
 
-def make_env(config: TrainConfig, scenario, num_envs: int) -> UplinkEnv:
-    return UplinkEnv(
-        scenario,
-        num_envs=num_envs,
-        scheme=config.scheme,
-        device=config.device,
-        obs_agent_id=config.obs_agent_id,
-        obs_time=config.obs_time,
-    )
+def build_learner(config: TrainConfig, env: UplinkEnv):
+    """The algorithm's learner: the value-decomposition family with its mixer, or MADDPG."""
+    agents = build_agents(env, config)
+    if config.algo == "maddpg":
+        counts = {"uav": env.num_uavs, "user": env.num_user_agents}
+        return MADDPGLearner(agents, env.state_dim, {k: counts[k] for k in agents}, config)
+    groups = [env.num_uavs, env.num_user_agents]
+    mixer = build_mixer(config.algo, groups, env.state_dim, config)
+    return ValueDecompositionLearner(agents, mixer, config)
 
 
 class Trainer:
@@ -78,10 +79,7 @@ class Trainer:
         torch.manual_seed(config.seed)
         self.env = make_env(config, self.scenario, config.num_envs)
         self.eval_env = make_env(config, self.scenario, config.eval_episodes)
-        agents = build_agents(self.env, config)
-        groups = [self.env.num_uavs, self.env.num_user_agents]
-        mixer = build_mixer(config.algo, groups, self.env.state_dim, config)
-        self.learner = ValueDecompositionLearner(agents, mixer, config)
+        self.learner = build_learner(config, self.env)
         self.team = Team(self.learner.agents)
         shapes = {"uav": (self.env.num_uavs, self.env.uav_obs_dim, self.env.layout.num_uav_actions)}
         if self.env.num_user_agents:
@@ -113,16 +111,10 @@ class Trainer:
 
     # ----------------------------------------------------------------- checkpoints
     def state_dict(self) -> dict[str, Any]:
-        learner = self.learner
         return {
             "config": self.config.to_dict(),
             "scenario": to_dict(self.scenario),
-            "agents": learner.agents.state_dict(),
-            "target_agents": learner.target_agents.state_dict(),
-            "mixer": learner.mixer.state_dict(),
-            "target_mixer": learner.target_mixer.state_dict(),
-            "optimizer": learner.optimizer.state_dict(),
-            "updates": learner.updates,
+            **self.learner.state_dict(),
             "counters": dict(self.counters),
             "evaluations": self.evaluations,
             "rng": rng_state(),
@@ -130,16 +122,10 @@ class Trainer:
         }
 
     def load_state_dict(self, data: dict[str, Any]) -> None:
-        learner = self.learner
         try:
-            learner.agents.load_state_dict(data["agents"])
-            learner.target_agents.load_state_dict(data["target_agents"])
-            learner.mixer.load_state_dict(data["mixer"])
-            learner.target_mixer.load_state_dict(data["target_mixer"])
-            learner.optimizer.load_state_dict(data["optimizer"])
-        except (KeyError, RuntimeError) as exc:
+            self.learner.load_state_dict(data)
+        except (KeyError, RuntimeError, ValueError) as exc:
             raise CheckpointError(f"checkpoint does not match these settings: {exc}") from None
-        learner.updates = int(data["updates"])
         self.counters.update(data["counters"])
         self.evaluations = [list(e) for e in data["evaluations"]]
         set_rng_state(data["rng"])

@@ -257,3 +257,83 @@ def test_short_training_on_one_uav_one_user_beats_random(tmp_path):
     )
     random_value = float(env.fairness_weighted.mean()) / 1e9
     assert sum(learned) / len(learned) > 1.5 * random_value
+
+
+@pytest.mark.parametrize("algo", ["qmix", "vdn", "idqn", "maddpg"])
+@pytest.mark.parametrize("scheme", ["tapc"])
+def test_each_algo_trains_from_the_cli_and_evaluates(tmp_path, algo, scheme):
+    run = tmp_path / algo
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "marl.train",
+            "--scenario",
+            "scenarios/tiny.yaml",
+            "--algo",
+            algo,
+            "--scheme",
+            scheme,
+            "--episodes",
+            "8",
+            "--num-envs",
+            "4",
+            "--hidden",
+            "16",
+            "--batch-episodes",
+            "4",
+            "--eval-episodes",
+            "2",
+            "--run-dir",
+            str(run),
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
+    assert proc.returncode == 0, proc.stderr
+    ev = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "marl.evaluate",
+            "--checkpoint",
+            str(run / "checkpoint.pt"),
+            "--scenario",
+            "scenarios/tiny.yaml",
+            "--episodes",
+            "2",
+            "--json",
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
+    assert ev.returncode == 0, ev.stderr
+    assert json.loads(ev.stdout)["algo"] == algo
+
+
+@pytest.mark.parametrize("scheme", ["tpc", "tc", "fdma_tac"])
+def test_each_scheme_trains_and_evaluates(tmp_path, scheme):
+    cfg = small_config(tmp_path, scheme=scheme, episodes=8)
+    trainer = Trainer(cfg)
+    trainer.run()
+    policy = load_policy(trainer.checkpoint_path)
+    assert set(policy.team.agents) == ({"uav"} if scheme == "tc" else {"uav", "user"})
+    ((_, plan, metrics),) = rollout_plans(policy, trainer.scenario, [0])
+    assert plan.spectrum == ("fdma" if scheme == "fdma_tac" else "shared")
+    assert metrics.fairness_weighted_gbit >= 0
+
+
+def test_maddpg_gumbel_actions_are_valid_under_the_masks():
+    from marl.maddpg import masked_gumbel_softmax
+
+    torch.manual_seed(0)
+    logits = torch.randn(64, 10, requires_grad=True)
+    avail = torch.rand(64, 10) < 0.4
+    avail[:, 3] = True
+    sample = masked_gumbel_softmax(logits, avail)
+    assert torch.equal(sample.sum(-1), torch.ones(64))
+    assert not (sample.bool() & ~avail).any()
+    (sample * torch.arange(10.0)).sum().backward()
+    assert logits.grad is not None and logits.grad.abs().sum() > 0
