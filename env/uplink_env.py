@@ -91,9 +91,6 @@ class UplinkEnv:
         self.state_dim = 2 * u + 2 * m + m * (u + 1) + m + m + int(obs_time)
         opts = {"device": self.device, "dtype": dtype}
         self._power_values = torch.as_tensor(s.power_values, **opts)
-        # Off-diagonal entries of a [U,U] block, row-major: each UAV's view of the others.
-        offdiag = ~torch.eye(u, dtype=torch.bool)
-        self._others = torch.nonzero(offdiag.flatten()).flatten().to(self.device)
         self._uav_ids = torch.eye(u, **opts)
         self._user_ids = torch.eye(m, **opts)
         self._uav_avail = torch.ones(num_envs, u, self.layout.num_uav_actions, **opts)
