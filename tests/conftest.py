@@ -1,3 +1,5 @@
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -16,3 +18,9 @@ def paper():
 @pytest.fixture(scope="session")
 def tiny():
     return load_scenario(ROOT / "scenarios" / "tiny.yaml")
+
+
+def run_module(module: str, *args) -> subprocess.CompletedProcess:
+    """Run `python -m module args...` from the repository root, as a user would."""
+    command = [sys.executable, "-m", module, *map(str, args)]
+    return subprocess.run(command, capture_output=True, text=True, cwd=ROOT)

@@ -3,8 +3,6 @@ and both notebooks executed."""
 
 import json
 import os
-import subprocess
-import sys
 from pathlib import Path
 
 import nbformat
@@ -15,7 +13,7 @@ from experiments.compare import COLUMNS, SOLVER, run_comparison, write_outputs
 from marl.config import TrainConfig
 from marl.train import Trainer
 
-from .conftest import ROOT
+from .conftest import ROOT, run_module
 
 
 @pytest.fixture(scope="module")
@@ -40,24 +38,17 @@ def tiny_checkpoint(tmp_path_factory):
 
 def test_compare_cli_on_tiny_with_two_seeds(tiny_checkpoint, tmp_path):
     out = tmp_path / "cmp"
-    proc = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "experiments.compare",
-            "--scenario",
-            "scenarios/tiny.yaml",
-            "--seeds",
-            "0-1",
-            "--checkpoint",
-            str(tiny_checkpoint),
-            "--out",
-            str(out),
-            "--json",
-        ],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
+    proc = run_module(
+        "experiments.compare",
+        "--scenario",
+        "scenarios/tiny.yaml",
+        "--seeds",
+        "0-1",
+        "--checkpoint",
+        str(tiny_checkpoint),
+        "--out",
+        str(out),
+        "--json",
     )
     assert proc.returncode == 0, proc.stderr
     report = json.loads(proc.stdout)

@@ -2,36 +2,27 @@
 
 import csv
 import json
-import subprocess
-import sys
 
-from .conftest import ROOT
+from .conftest import run_module
 
 
 def test_curves_for_every_scheme_on_tiny(tmp_path):
-    proc = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "experiments.curves",
-            "--figure",
-            "3b",
-            "--budget-episodes",
-            "8",
-            "--seeds",
-            "1",
-            "--jobs",
-            "2",
-            "--scenario",
-            "scenarios/tiny.yaml",
-            "--eval-every-episodes",
-            "4",
-            "--out",
-            str(tmp_path),
-        ],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
+    proc = run_module(
+        "experiments.curves",
+        "--figure",
+        "3b",
+        "--budget-episodes",
+        "8",
+        "--seeds",
+        "1",
+        "--jobs",
+        "2",
+        "--scenario",
+        "scenarios/tiny.yaml",
+        "--eval-every-episodes",
+        "4",
+        "--out",
+        str(tmp_path),
     )
     assert proc.returncode == 0, proc.stderr
     out = tmp_path / "figure3b"
@@ -48,10 +39,5 @@ def test_curves_for_every_scheme_on_tiny(tmp_path):
 
 
 def test_curves_rejects_an_unknown_figure():
-    proc = subprocess.run(
-        [sys.executable, "-m", "experiments.curves", "--figure", "9"],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
-    )
+    proc = run_module("experiments.curves", "--figure", "9")
     assert proc.returncode == 2 and "invalid choice: '9'" in proc.stderr

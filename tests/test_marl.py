@@ -2,8 +2,6 @@
 
 import csv
 import json
-import subprocess
-import sys
 
 import pytest
 import torch
@@ -18,7 +16,21 @@ from marl.mixers import QMixer, count_mixing_networks
 from marl.rollout import Team, run_episodes
 from marl.train import Trainer
 
-from .conftest import ROOT
+from .conftest import ROOT, run_module
+
+# A training run small enough for a test, from the command line.
+TINY_TRAIN = (
+    "--scenario",
+    "scenarios/tiny.yaml",
+    "--num-envs",
+    4,
+    "--hidden",
+    16,
+    "--batch-episodes",
+    4,
+    "--eval-episodes",
+    2,
+)
 
 
 def small_config(tmp_path, **kw):
@@ -114,51 +126,25 @@ def test_buffer_round_trips_episodes(tiny):
 
 def test_cli_smoke_writes_checkpoint_tensorboard_and_csv(tmp_path):
     run = tmp_path / "run"
-    args = [
-        "--scenario",
-        "scenarios/tiny.yaml",
-        "--episodes",
-        "12",
-        "--num-envs",
-        "4",
-        "--hidden",
-        "16",
-        "--batch-episodes",
-        "4",
-        "--eval-episodes",
-        "2",
-        "--eval-every-episodes",
-        "8",
-        "--run-dir",
-        str(run),
-    ]
-    proc = subprocess.run(
-        [sys.executable, "-m", "marl.train", *args], capture_output=True, text=True, cwd=ROOT
-    )
+    args = [*TINY_TRAIN, "--episodes", 12, "--eval-every-episodes", 8, "--run-dir", run]
+    proc = run_module("marl.train", *args)
     assert proc.returncode == 0, proc.stderr
     assert (run / "checkpoint.pt").is_file()
     assert list((run / "tb").glob("events.out.tfevents.*"))
     rows = list(csv.DictReader(open(run / "metrics.csv")))
     assert [int(r["episodes"]) for r in rows] == [4, 8, 12]
     assert rows[-1]["eval_gamma_f_gbit"] != ""
-    ev = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "marl.evaluate",
-            "--checkpoint",
-            str(run / "checkpoint.pt"),
-            "--scenario",
-            "scenarios/tiny.yaml",
-            "--episodes",
-            "3",
-            "--json",
-            "--save-plans",
-            str(tmp_path / "plans"),
-        ],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
+    ev = run_module(
+        "marl.evaluate",
+        "--checkpoint",
+        str(run / "checkpoint.pt"),
+        "--scenario",
+        "scenarios/tiny.yaml",
+        "--episodes",
+        "3",
+        "--json",
+        "--save-plans",
+        str(tmp_path / "plans"),
     )
     assert ev.returncode == 0, ev.stderr
     report = json.loads(ev.stdout)
@@ -197,12 +183,7 @@ def test_a_corrupt_checkpoint_is_a_clear_error(tmp_path):
     bad.write_bytes(b"garbage")
     with pytest.raises(CheckpointError, match="not a readable checkpoint"):
         load_checkpoint(bad)
-    proc = subprocess.run(
-        [sys.executable, "-m", "marl.evaluate", "--checkpoint", str(bad)],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
-    )
+    proc = run_module("marl.evaluate", "--checkpoint", str(bad))
     assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1
     torch.save({"weights": torch.zeros(2)}, tmp_path / "other.pt")
     with pytest.raises(CheckpointError, match="not a uav-uplink-marl/1 checkpoint"):
@@ -212,12 +193,7 @@ def test_a_corrupt_checkpoint_is_a_clear_error(tmp_path):
 def test_bad_training_input_is_one_line(tmp_path):
     with pytest.raises(ValueError, match="--algo: unknown value 'qmax'"):
         TrainConfig(algo="qmax")
-    proc = subprocess.run(
-        [sys.executable, "-m", "marl.train", "--scenario", "scenarios/tiny.yaml"],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
-    )
+    proc = run_module("marl.train", "--scenario", "scenarios/tiny.yaml")
     assert proc.returncode == 2 and "give a budget" in proc.stderr
 
 
@@ -263,51 +239,28 @@ def test_short_training_on_one_uav_one_user_beats_random(tmp_path):
 @pytest.mark.parametrize("scheme", ["tapc"])
 def test_each_algo_trains_from_the_cli_and_evaluates(tmp_path, algo, scheme):
     run = tmp_path / algo
-    proc = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "marl.train",
-            "--scenario",
-            "scenarios/tiny.yaml",
-            "--algo",
-            algo,
-            "--scheme",
-            scheme,
-            "--episodes",
-            "8",
-            "--num-envs",
-            "4",
-            "--hidden",
-            "16",
-            "--batch-episodes",
-            "4",
-            "--eval-episodes",
-            "2",
-            "--run-dir",
-            str(run),
-        ],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
+    proc = run_module(
+        "marl.train",
+        *TINY_TRAIN,
+        "--algo",
+        algo,
+        "--scheme",
+        scheme,
+        "--episodes",
+        8,
+        "--run-dir",
+        run,
     )
     assert proc.returncode == 0, proc.stderr
-    ev = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "marl.evaluate",
-            "--checkpoint",
-            str(run / "checkpoint.pt"),
-            "--scenario",
-            "scenarios/tiny.yaml",
-            "--episodes",
-            "2",
-            "--json",
-        ],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
+    ev = run_module(
+        "marl.evaluate",
+        "--checkpoint",
+        str(run / "checkpoint.pt"),
+        "--scenario",
+        "scenarios/tiny.yaml",
+        "--episodes",
+        "2",
+        "--json",
     )
     assert ev.returncode == 0, ev.stderr
     assert json.loads(ev.stdout)["algo"] == algo

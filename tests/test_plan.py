@@ -1,8 +1,6 @@
 """Plans and the evaluator: violations are found and listed, malformed files are errors."""
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -10,7 +8,7 @@ import pytest
 from env import Plan, PlanError, Scenario, evaluate_plan, load_plan
 from env.plan import Metrics
 
-from .conftest import ROOT
+from .conftest import run_module
 
 
 def hover_plan(scenario: Scenario) -> Plan:
@@ -101,9 +99,7 @@ def test_unreadable_files_are_errors(tmp_path):
 
 
 def run_cli(*args):
-    return subprocess.run(
-        [sys.executable, "-m", "env.evaluate", *args], capture_output=True, text=True, cwd=ROOT
-    )
+    return run_module("env.evaluate", *args)
 
 
 def test_cli_prints_json_and_reports_bad_files(tmp_path, tiny):

@@ -1,8 +1,5 @@
 """Scenario loading: every file loads, and each kind of bad input names its problem."""
 
-import subprocess
-import sys
-
 import numpy as np
 import pytest
 import torch
@@ -10,7 +7,7 @@ import torch
 from env import Scenario, ScenarioError, UplinkEnv, load_scenario
 from env.scenario import from_dict
 
-from .conftest import ROOT, SCENARIOS
+from .conftest import ROOT, SCENARIOS, run_module
 
 
 @pytest.mark.parametrize("path", SCENARIOS, ids=lambda p: p.name)
@@ -76,12 +73,7 @@ def test_layout_is_drawn_from_the_seed_and_explicit_positions_win():
 def test_cli_reports_a_bad_scenario_in_one_line(tmp_path):
     bad = tmp_path / "bad.yaml"
     bad.write_text("num_uavs: 4\nhieght: 100\n")
-    proc = subprocess.run(
-        [sys.executable, "-m", "env.evaluate", "--scenario", str(bad), "--plan", "x.npz"],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
-    )
+    proc = run_module("env.evaluate", "--scenario", str(bad), "--plan", "x.npz")
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "unknown key 'hieght'; did you mean 'height'?" in lines[0]

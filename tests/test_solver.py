@@ -1,8 +1,6 @@
 """The BCD/SCA solver: valid surrogates, monotone blocks, feasible plans, recovery, the bound."""
 
 import json
-import subprocess
-import sys
 
 import cvxpy as cp
 import numpy as np
@@ -22,7 +20,7 @@ from solvers.power import build_power_block, power_step
 from solvers.reference import hover_at_centres_plan, hover_at_start_plan
 from solvers.trajectory import KM, build_trajectory_block, trajectory_step
 
-from .conftest import ROOT
+from .conftest import run_module
 
 
 def start_links(scenario, association="nearest", name="cycle-5"):
@@ -164,9 +162,7 @@ def test_a_block_that_fails_twice_keeps_the_previous_iterate(tiny, monkeypatch):
 
 
 def run_cli(*args):
-    return subprocess.run(
-        [sys.executable, "-m", "solvers.bcd_sca", *args], capture_output=True, text=True, cwd=ROOT
-    )
+    return run_module("solvers.bcd_sca", *args)
 
 
 def test_cli_writes_the_plan_and_prints_json(tmp_path):
@@ -178,20 +174,8 @@ def test_cli_writes_the_plan_and_prints_json(tmp_path):
     assert 0 <= report["certified_gap"] < 1
     assert report["solver"]["rounds"] >= 1 and "compile_s" in report["solver"]
     assert "round 1:" in proc.stderr  # progress goes to stderr
-    check = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "env.evaluate",
-            "--scenario",
-            "scenarios/tiny.yaml",
-            "--plan",
-            str(out),
-            "--json",
-        ],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
+    check = run_module(
+        "env.evaluate", "--scenario", "scenarios/tiny.yaml", "--plan", str(out), "--json"
     )
     scored = json.loads(check.stdout)["fairness_weighted_gbit"]
     assert scored == pytest.approx(report["metrics"]["fairness_weighted_gbit"])
