@@ -302,7 +302,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         raise ValueError(f"--device: {config.device!r} requested but CUDA is not available")
     summary = Trainer(config).run()
     print(
-        f"trained {summary['episodes']} episodes, {summary['updates']} updates in "
+        ("interrupted: " if summary["interrupted"] else "")
+        + f"trained {summary['episodes']} episodes, {summary['updates']} updates in "
         f"{summary['wall_s']:.0f} s; last evaluation {summary['eval_gamma_f_gbit']:.2f} Gbit; "
         f"checkpoint {Path(config.run_dir) / 'checkpoint.pt'}",
         file=sys.stderr,

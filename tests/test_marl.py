@@ -2,6 +2,10 @@
 
 import csv
 import json
+import signal
+import subprocess
+import sys
+import time
 
 import pytest
 import torch
@@ -290,3 +294,21 @@ def test_maddpg_gumbel_actions_are_valid_under_the_masks():
     assert not (sample.bool() & ~avail).any()
     (sample * torch.arange(10.0)).sum().backward()
     assert logits.grad is not None and logits.grad.abs().sum() > 0
+
+
+def test_sigterm_writes_a_checkpoint_before_exiting(tmp_path):
+    run = tmp_path / "run"
+    command = [sys.executable, "-m", "marl.train", *map(str, TINY_TRAIN), "--minutes", "10",
+               "--run-dir", str(run)]  # fmt: skip
+    proc = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    csv_path = run / "metrics.csv"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:
+        if csv_path.exists() and len(csv_path.read_text().splitlines()) > 2:
+            break
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGTERM)
+    _, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 0, stderr
+    data = load_checkpoint(run / "checkpoint.pt")
+    assert data["counters"]["episodes"] >= 8
