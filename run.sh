@@ -21,7 +21,7 @@ setup() {
 
 case "${1:-}" in
   setup) setup ;;
-  main) shift; setup; exec "$VENV/bin/python" -m solvers.bcd_sca --scenario scenarios/paper.yaml --bound "$@" ;;
+  main) shift; setup; exec "$VENV/bin/python" -m experiments.compare "$@" ;;
   test) shift; setup; exec "$VENV/bin/python" -m pytest "$@" ;;
   "") echo "usage: ./run.sh main | test | setup | <python args>" >&2; exit 2 ;;
   *) setup; exec "$VENV/bin/python" "$@" ;;
