@@ -160,8 +160,14 @@ def summarize(c: Comparison) -> dict[str, dict]:
             lat = c.latency[method]
             entry["agent_latency_us"] = lat["agent_us"]
             entry["slot_latency_us"] = lat["team_slot_us"]
-            # How many team decisions fit in one solve, and one episode of decisions.
+            entry["deployed_agent_latency_us"] = lat["numpy_agent_us"]
+            entry["deployed_slot_latency_us"] = lat["numpy_team_slot_us"]
+            # How many team decisions fit in the time of one solve (torch and deployed numpy
+            # executors), and how many whole episodes of decisions.
             entry["solver_time_over_slot_decision"] = solver_s / (lat["team_slot_us"] * 1e-6)
+            entry["solver_time_over_deployed_slot_decision"] = solver_s / (
+                lat["numpy_team_slot_us"] * 1e-6
+            )
             entry["solver_time_over_episode_decisions"] = solver_s / (
                 lat["team_slot_us"] * 1e-6 * c.scenario.horizon
             )
@@ -180,7 +186,7 @@ def format_table(c: Comparison) -> str:
         if method == SOLVER:
             timing = f"{e['solver_wall_s']['mean']:.2f} s / episode"
         elif "slot_latency_us" in e:
-            timing = f"{e['slot_latency_us']:.0f} us / slot"
+            timing = f"{e['deployed_slot_latency_us']:.0f}/{e['slot_latency_us']:.0f} us / slot"
         else:
             timing = "-"
         lines.append(
@@ -189,12 +195,17 @@ def format_table(c: Comparison) -> str:
             f"{100 * e['gap_to_bound']['mean']:9.1f}% {timing:>22s}"
         )
     marl = [m for m in c.summary if "slot_latency_us" in c.summary[m]]
+    if marl:
+        lines.append("MARL time per slot: deployed numpy executor / torch, batch 1, one CPU thread")
     for m in marl:
         e = c.summary[m]
         lines.append(
-            f"{m}: one BCD/SCA solve takes as long as {e['solver_time_over_slot_decision']:,.0f} "
-            f"team decisions ({e['solver_time_over_episode_decisions']:,.0f} whole episodes); "
-            f"one agent decides in {e['agent_latency_us']:.0f} us"
+            f"{m}: one BCD/SCA solve takes as long as "
+            f"{e['solver_time_over_deployed_slot_decision']:,.0f} deployed team decisions "
+            f"({e['solver_time_over_slot_decision']:,.0f} with torch; "
+            f"{e['solver_time_over_episode_decisions']:,.0f} whole episodes with torch); "
+            f"one agent decides in {e['deployed_agent_latency_us']:.0f} us "
+            f"({e['agent_latency_us']:.0f} us with torch)"
         )
     return "\n".join(lines)
 
@@ -218,6 +229,8 @@ def write_outputs(c: Comparison, out: str | Path) -> dict[str, Path]:
                 "solver_wall_s_mean",
                 "agent_latency_us",
                 "slot_latency_us",
+                "deployed_agent_latency_us",
+                "deployed_slot_latency_us",
             ]
         )
         for method, e in c.summary.items():
@@ -228,6 +241,8 @@ def write_outputs(c: Comparison, out: str | Path) -> dict[str, Path]:
                     e.get("solver_wall_s", {}).get("mean", ""),
                     e.get("agent_latency_us", ""),
                     e.get("slot_latency_us", ""),
+                    e.get("deployed_agent_latency_us", ""),
+                    e.get("deployed_slot_latency_us", ""),
                 ]
             )
     files["summary_csv"] = out / "summary.csv"
@@ -245,8 +260,9 @@ def write_outputs(c: Comparison, out: str | Path) -> dict[str, Path]:
     files["gaps"] = figures.plot_gaps(c.summary, out / "gaps.png")
     timing = {"BCD/SCA solver, per episode": statistics.mean(c.solver_wall_s.values())}
     for m in marl:
-        timing[f"{m}, per team slot"] = c.latency[m]["team_slot_us"] * 1e-6
-        timing[f"{m}, per agent"] = c.latency[m]["agent_us"] * 1e-6
+        timing[f"{m}, team slot (torch)"] = c.latency[m]["team_slot_us"] * 1e-6
+        timing[f"{m}, team slot (numpy)"] = c.latency[m]["numpy_team_slot_us"] * 1e-6
+        timing[f"{m}, one agent (numpy)"] = c.latency[m]["numpy_agent_us"] * 1e-6
     files["timing"] = figures.plot_timing(timing, out / "timing.png")
     return files
 

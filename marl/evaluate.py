@@ -27,6 +27,7 @@ from env.cli import ArgumentParser, run_cli
 from env.scenario import from_dict
 from marl.checkpoint import CheckpointError, load_checkpoint
 from marl.config import TrainConfig
+from marl.deploy import NumpyAgent
 from marl.learner import build_agents
 from marl.rollout import Team, make_env, run_episodes
 
@@ -91,41 +92,51 @@ def rollout_plans(
     return out
 
 
+def _median_us(step, repeats: int) -> float:
+    for _ in range(20):
+        step()
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        step()
+        times.append(time.perf_counter() - start)
+    return statistics.median(times) * 1e6
+
+
 def decision_latency(policy: Policy, scenario: Scenario, repeats: int = 300) -> dict[str, float]:
-    """Median microseconds: one agent's decision (batch 1, one thread) and a team's slot."""
+    """Median microseconds of one agent's decision (batch 1, one CPU thread) and of a whole
+    team's slot (every agent's decision, one after another), for the torch networks and for
+    the numpy executor a deployed agent would run (`marl.deploy`)."""
     env = policy.make_env(scenario, 1)
     out = env.reset(seed=0)
     obs = {"uav": out.uav_obs[0], "user": out.user_obs[0]}
+    agents = list(policy.team.agents.items())
+    deployed = {kind: NumpyAgent(net) for kind, net in agents}
+    obs_np = {kind: obs[kind].numpy() for kind, _ in agents}
+
+    def torch_step(kind: str, i: int):
+        net = policy.team.agents[kind]
+        return lambda: net.step(obs[kind][i : i + 1], net.initial_state(1))[0].argmax(-1)
+
+    def numpy_step(kind: str, i: int):
+        agent = deployed[kind]
+        return lambda: agent.act(obs_np[kind][i], agent.initial_state())
+
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
+    result: dict[str, float] = {}
     try:
-        per_agent: dict[str, float] = {}
-        agents = list(policy.team.agents.items())
         with torch.inference_mode():
-            for kind, net in agents:
-                x, h = obs[kind][:1], net.initial_state(1)
-                for _ in range(20):
-                    net.step(x, h)
-                times = []
-                for _ in range(repeats):
-                    start = time.perf_counter()
-                    q, _ = net.step(x, h)
-                    q.argmax(-1)
-                    times.append(time.perf_counter() - start)
-                per_agent[kind] = statistics.median(times) * 1e6
-            slot_times = []
-            for _ in range(max(repeats // 5, 20)):
-                start = time.perf_counter()
-                for kind, net in agents:
-                    for i in range(obs[kind].shape[0]):
-                        q, _ = net.step(obs[kind][i : i + 1], net.initial_state(1))
-                        q.argmax(-1)
-                slot_times.append(time.perf_counter() - start)
+            for name, make in (("torch", torch_step), ("numpy", numpy_step)):
+                per_agent = {k: _median_us(make(k, 0), repeats) for k, _ in agents}
+                steps = [make(k, i) for k, _ in agents for i in range(obs[k].shape[0])]
+                slot = _median_us(lambda steps=steps: [f() for f in steps], max(repeats // 5, 20))
+                prefix = "" if name == "torch" else "numpy_"
+                result.update({f"{prefix}{k}_agent_us": v for k, v in per_agent.items()})
+                result[f"{prefix}agent_us"] = max(per_agent.values())
+                result[f"{prefix}team_slot_us"] = slot
     finally:
         torch.set_num_threads(threads)
-    result = {f"{k}_agent_us": v for k, v in per_agent.items()}
-    result["agent_us"] = max(per_agent.values())
-    result["team_slot_us"] = statistics.median(slot_times) * 1e6
     return result
 
 
@@ -184,8 +195,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         f"{report['plans_with_violations']}"
     )
     print(
-        f"decision latency: {lat['agent_us']:.0f} us per agent, "
-        f"{lat['team_slot_us']:.0f} us per team slot (batch 1, one CPU thread)"
+        f"decision latency (batch 1, one CPU thread): {lat['agent_us']:.0f} us per agent and "
+        f"{lat['team_slot_us']:.0f} us per team slot with torch; {lat['numpy_agent_us']:.0f} us "
+        f"and {lat['numpy_team_slot_us']:.0f} us with the numpy executor of marl.deploy"
     )
     return 0
 

@@ -312,3 +312,21 @@ def test_sigterm_writes_a_checkpoint_before_exiting(tmp_path):
     assert proc.returncode == 0, stderr
     data = load_checkpoint(run / "checkpoint.pt")
     assert data["counters"]["episodes"] >= 8
+
+
+def test_the_numpy_executor_decides_like_the_torch_network(tiny):
+    from marl.deploy import NumpyAgent
+
+    env = UplinkEnv(tiny, num_envs=1)
+    torch.manual_seed(1)
+    net = build_agents(env, TrainConfig(hidden=24))["user"]
+    agent = NumpyAgent(net)
+    out = env.reset(seed=4)
+    h_torch, h_np = net.initial_state(1), agent.initial_state()
+    for t in range(5):
+        x = out.user_obs[0, 1:2] + 0.1 * t
+        with torch.no_grad():
+            q_torch, h_torch = net.step(x, h_torch)
+        q_np, h_np = agent.step(x[0].numpy(), h_np)
+        assert q_np == pytest.approx(q_torch[0].numpy(), abs=1e-5)
+        assert h_np == pytest.approx(h_torch[0, 0].numpy(), abs=1e-5)
