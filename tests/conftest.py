@@ -5,6 +5,7 @@ from pathlib import Path
 import pytest
 
 from env import load_scenario
+from marl.config import TrainConfig
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = sorted((ROOT / "scenarios").glob("*.yaml"))
@@ -24,3 +25,20 @@ def run_module(module: str, *args) -> subprocess.CompletedProcess:
     """Run `python -m module args...` from the repository root, as a user would."""
     command = [sys.executable, "-m", module, *map(str, args)]
     return subprocess.run(command, capture_output=True, text=True, cwd=ROOT)
+
+
+def small_config(tmp_path, **kw) -> TrainConfig:
+    """Training settings small enough for a test on the tiny scenario."""
+    base = dict(
+        scenario=str(ROOT / "scenarios" / "tiny.yaml"),
+        episodes=16,
+        num_envs=4,
+        hidden=16,
+        batch_episodes=4,
+        buffer_episodes=32,
+        eval_episodes=3,
+        eval_every_episodes=8,
+        run_dir=str(tmp_path / "run"),
+    )
+    base.update(kw)
+    return TrainConfig(**base)

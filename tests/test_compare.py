@@ -10,25 +10,15 @@ import pytest
 from nbclient import NotebookClient
 
 from experiments.compare import COLUMNS, SOLVER, run_comparison, write_outputs
-from marl.config import TrainConfig
 from marl.train import Trainer
 
-from .conftest import ROOT, run_module
+from .conftest import ROOT, run_module, small_config
 
 
 @pytest.fixture(scope="module")
 def tiny_checkpoint(tmp_path_factory):
     run = tmp_path_factory.mktemp("ckpt")
-    cfg = TrainConfig(
-        scenario=str(ROOT / "scenarios" / "tiny.yaml"),
-        episodes=8,
-        num_envs=4,
-        hidden=16,
-        batch_episodes=4,
-        buffer_episodes=16,
-        eval_episodes=2,
-        run_dir=str(run / "run"),
-    )
+    cfg = small_config(run, episodes=8, buffer_episodes=16, eval_episodes=2)
     Trainer(cfg).run()
     shipped = run / "checkpoints"
     shipped.mkdir()

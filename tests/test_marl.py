@@ -20,7 +20,7 @@ from marl.mixers import QMixer, count_mixing_networks
 from marl.rollout import Team, run_episodes
 from marl.train import Trainer
 
-from .conftest import ROOT, run_module
+from .conftest import ROOT, run_module, small_config
 
 # A training run small enough for a test, from the command line.
 TINY_TRAIN = (
@@ -35,22 +35,6 @@ TINY_TRAIN = (
     "--eval-episodes",
     2,
 )
-
-
-def small_config(tmp_path, **kw):
-    base = dict(
-        scenario=str(ROOT / "scenarios" / "tiny.yaml"),
-        episodes=16,
-        num_envs=4,
-        hidden=16,
-        batch_episodes=4,
-        buffer_episodes=32,
-        eval_episodes=3,
-        eval_every_episodes=8,
-        run_dir=str(tmp_path / "run"),
-    )
-    base.update(kw)
-    return TrainConfig(**base)
 
 
 def test_mixer_is_monotone_in_every_agent_q():
