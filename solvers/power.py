@@ -7,8 +7,8 @@ In scaled units (powers over Pmax, received powers over the noise N), the rate o
 
 with H[l,l'] = Pmax g[u_l, m_l'] / N. The first term is concave. The second is concave too,
 so its tangent at the current powers x0 is a global upper bound of it; subtracting the
-tangent gives a concave lower bound of r_l, tight at x0 (Section 3 of SCA practice; the
-power subproblem of Wu, Zeng and Zhang, IEEE TWC 2018, in log form).
+tangent gives a concave lower bound of r_l, tight at x0 (the power subproblem of Wu, Zeng
+and Zhang, IEEE TWC 2018, in log form).
 """
 
 from __future__ import annotations
