@@ -26,6 +26,7 @@ from pathlib import Path
 
 from env import Metrics, Plan, Scenario, evaluate_plan, load_scenario
 from env.cli import ArgumentParser, parse_seeds, run_cli
+from env.scenario import to_dict
 from experiments import figures
 from marl.evaluate import check_compatible, decision_latency, load_policy, rollout_plans
 from solvers.bcd_sca import SolverSettings, solve_scenario
@@ -269,7 +270,7 @@ def write_outputs(c: Comparison, out: str | Path) -> dict[str, Path]:
 
 def to_json(c: Comparison) -> dict:
     return {
-        "scenario": dataclasses.asdict(c.scenario),
+        "scenario": to_dict(c.scenario),
         "seeds": c.seeds,
         "summary": c.summary,
         "rows": c.rows,

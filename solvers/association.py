@@ -17,7 +17,7 @@ import numpy as np
 from scipy.cluster.vq import kmeans2
 from scipy.optimize import linear_sum_assignment
 
-from env import Scenario
+from env import Scenario, physics
 from solvers.links import gains, route
 
 ASSOCIATIONS = ("visit", "pf", "nearest")
@@ -65,14 +65,11 @@ def _running_pf(rate: np.ndarray, choose) -> np.ndarray:
 
 
 def nearest_matching(scenario: Scenario, uav_xy: np.ndarray, users: np.ndarray) -> np.ndarray:
-    """Largest-gain association, then strongest-channel scheduling [T,U]."""
+    """Largest-gain association, then the env's strongest-channel scheduling [T,U]."""
     g = gains(scenario, uav_xy, users)  # [T,U,M]
-    asked = g.argmax(axis=1)  # [T,M]
-    u_len = g.shape[1]
-    requests = asked[:, None, :] == np.arange(u_len)[None, :, None]
-    masked = np.where(requests, g, -1.0)
-    best = masked.argmax(axis=2)
-    return np.where(requests.any(axis=2), best, -1)
+    association = g.argmax(axis=1) + 1
+    served = physics.schedule(g, association, np.ones(association.shape))  # [T,U,M]
+    return np.where(served.any(axis=2), served.argmax(axis=2), -1)
 
 
 def pf_matching(scenario: Scenario, uav_xy: np.ndarray, users: np.ndarray) -> np.ndarray:

@@ -11,8 +11,9 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+import torch
 
-from env import Plan, Scenario
+from env import Plan, Scenario, physics
 
 
 @dataclasses.dataclass
@@ -27,41 +28,40 @@ class LinkPlan:
     def copy(self) -> LinkPlan:
         return LinkPlan(self.uav_xy.copy(), self.served.copy(), self.power.copy())
 
-    def to_plan(self, scenario: Scenario, uav_start: np.ndarray, users: np.ndarray) -> Plan:
-        """The env's plan: association u+1 and power p*Pmax for each matched (and powered) GU."""
-        t_len, m = self.served.shape[0], users.shape[0]
-        association = np.zeros((t_len, m), dtype=np.int64)
-        power = np.zeros((t_len, m))
+    def association_power(self, scenario: Scenario, num_users: int):
+        """association [T,M] (u+1 for each matched, powered GU) and power [T,M] in W."""
+        t_len = self.served.shape[0]
+        association = np.zeros((t_len, num_users), dtype=np.int64)
+        power = np.zeros((t_len, num_users))
         t_idx, u_idx = np.nonzero((self.served >= 0) & (self.power > 0))
         m_idx = self.served[t_idx, u_idx]
         association[t_idx, m_idx] = u_idx + 1
         power[t_idx, m_idx] = np.clip(self.power[t_idx, u_idx], 0.0, 1.0) * scenario.p_max
+        return association, power
+
+    def to_plan(self, scenario: Scenario, uav_start: np.ndarray, users: np.ndarray) -> Plan:
+        """The env's plan: association u+1 and power p*Pmax for each matched (and powered) GU."""
+        association, power = self.association_power(scenario, len(users))
         return Plan(uav_start, users, self.uav_xy, association, power)
 
 
 def gains(scenario: Scenario, uav_xy: np.ndarray, users: np.ndarray) -> np.ndarray:
-    """Channel gains [T,U,M] of eq. (3) along a trajectory."""
-    diff = uav_xy[:, :, None, :] - users[None, None, :, :]
-    return scenario.rho0 / (scenario.height**2 + (diff**2).sum(-1))
+    """Channel gains [T,U,M] of eq. (3) along a trajectory (env.physics, slots as the batch)."""
+    users = np.broadcast_to(users, (uav_xy.shape[0], *users.shape))
+    return physics.channel_gain(uav_xy, users, scenario.height, scenario.rho0)
 
 
 def link_rates(scenario: Scenario, links: LinkPlan, users: np.ndarray) -> np.ndarray:
-    """Per-GU rates [T,M] (bit/s) of a link plan with interference, by SPEC.md items 4-5."""
-    g = gains(scenario, links.uav_xy, users)
-    t_len, u_len = links.served.shape
-    active = (links.served >= 0) & (links.power > 0)
-    m_idx = np.where(active, links.served, 0)
-    p = np.where(active, links.power * scenario.p_max, 0.0)  # [T,U]
-    # H[t,u,v]: gain from the GU served by v to UAV u.
-    h = np.take_along_axis(g, m_idx[:, None, :].repeat(u_len, 1), axis=2)
-    received = h * p[:, None, :]
-    signal = np.einsum("tuu->tu", received)
-    interference = received.sum(-1) - signal
-    rate = scenario.bandwidth * np.log2(1 + signal / (scenario.noise_power + interference))
-    out = np.zeros((t_len, users.shape[0]))
-    t_idx, u_idx = np.nonzero(active)
-    out[t_idx, links.served[t_idx, u_idx]] = rate[t_idx, u_idx]
-    return out
+    """Per-GU rates [T,M] (bit/s) of a link plan, by the env's own scheduling and SINR."""
+    association, power = links.association_power(scenario, len(users))
+    rates, _ = physics.slot_rates(
+        torch.from_numpy(gains(scenario, links.uav_xy, users)),
+        torch.from_numpy(association),
+        torch.from_numpy(power),
+        scenario.noise_power,
+        scenario.bandwidth,
+    )
+    return rates.numpy()
 
 
 def project_feasible(scenario: Scenario, uav_xy: np.ndarray, uav_start: np.ndarray) -> np.ndarray:
