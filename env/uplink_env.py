@@ -47,7 +47,9 @@ class UplinkEnv:
     Each episode's layout (UAV starts and GU positions) is the scenario's explicit one when it
     gives positions, otherwise drawn uniformly in the area at `reset(seed)`, as in the paper's
     training (Section 6.1); pass `uav_start`/`user_xy` to `reset` to fix layouts per episode.
-    Extra observation features (`obs_agent_id`, `obs_time`) are opt-in departures.
+    Extra observation features (`obs_agent_id`, `obs_time`) are opt-in departures, and so is
+    `obs_relative_scale="sense"`: relative positions divided by the sensing range (in [-1, 1])
+    instead of SPEC.md's area (in [-0.25, 0.25] at the paper's 500 m of 2000 m).
     `compile=True` runs each slot through `torch.compile` (same numbers, faster at large B).
 
     Observation vectors are laid out feature-major: e.g. a UAV sees its own xy, then the
@@ -65,6 +67,7 @@ class UplinkEnv:
         dtype: torch.dtype = torch.float32,
         obs_agent_id: bool = False,
         obs_time: bool = False,
+        obs_relative_scale: str = "area",
         record_plans: bool = True,
         compile: bool = False,
     ) -> None:
@@ -78,6 +81,11 @@ class UplinkEnv:
         self.dtype = dtype
         self.obs_agent_id = obs_agent_id
         self.obs_time = obs_time
+        if obs_relative_scale not in ("area", "sense"):
+            raise ValueError(
+                f"obs_relative_scale: unknown value {obs_relative_scale!r}; allowed: area, sense"
+            )
+        self.obs_relative_scale = obs_relative_scale
         self.record_plans = record_plans
         self._t = 0
         self._started = False
@@ -98,6 +106,8 @@ class UplinkEnv:
             num_envs, self.num_user_agents, max(self.layout.num_user_actions, 1), **opts
         )
         self._sense_sq = s.sense_range * s.sense_range
+        # Relative positions are scaled by 1/area (SPEC.md) or, opt-in, by 1/sense_range.
+        self._rel_scale = s.area / (s.sense_range if obs_relative_scale == "sense" else s.area)
         # torch.compile fuses the slot into a few kernels (one-off compile of tens of seconds).
         self._kernel = (
             torch.compile(self._slot, dynamic=False, fullgraph=True) if compile else self._slot
@@ -279,8 +289,8 @@ class UplinkEnv:
         avg_n = average * (1.0 / s.throughput_norm)
         pow_n = last_power * (1.0 / s.p_max)
         vis_um = (sq_dist <= self._sense_sq).to(self.dtype)  # [B,U,M]
-        rel_x = rel[..., 0] * inv_area * vis_um
-        rel_y = rel[..., 1] * inv_area * vis_um
+        rel_x = rel[..., 0] * (inv_area * self._rel_scale) * vis_um
+        rel_y = rel[..., 1] * (inv_area * self._rel_scale) * vis_um
         # The other UAVs of UAV u, in the cyclic order u+1, u+2, ... (mod U).
         if u > 1:
             other_x = torch.stack([qx.roll(-k, 1) for k in range(1, u)], -1) - qx.unsqueeze(-1)
@@ -294,8 +304,8 @@ class UplinkEnv:
         uav_parts = [
             q,
             vis_uu,
-            other_x * vis_uu,
-            other_y * vis_uu,
+            other_x * (vis_uu * self._rel_scale),
+            other_y * (vis_uu * self._rel_scale),
             vis_um,
             rel_x,
             rel_y,

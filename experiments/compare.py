@@ -53,6 +53,7 @@ class Comparison:
     metrics: dict[str, dict[int, Metrics]]
     solver_wall_s: dict[int, float]
     latency: dict[str, dict[str, float]]  # MARL method -> latency figures (us)
+    training: dict[str, dict] = dataclasses.field(default_factory=dict)  # MARL method -> budget
     summary: dict[str, dict] = dataclasses.field(default_factory=dict)
 
 
@@ -115,12 +116,19 @@ def run_comparison(
             f"{result.wall_s:.2f} s (bound {bounds[seed]:.1f})"
         )
     latency: dict[str, dict[str, float]] = {}
+    training: dict[str, dict] = {}
     for name, path in checkpoints.items():
         start = time.perf_counter()
         policy = load_policy(path)
         for sc, plan, m in rollout_plans(policy, scenario, seeds):
             record(name, sc.seed, plan, m)
         latency[name] = decision_latency(policy, scenario)
+        training[name] = {
+            "algo": policy.config.algo,
+            "scheme": policy.config.scheme,
+            "episodes": int(policy.counters.get("episodes", 0)),
+            "minutes": policy.counters.get("wall_s", 0.0) / 60,
+        }
         mean = statistics.mean(metrics[name][s].fairness_weighted_gbit for s in seeds)
         elapsed = time.perf_counter() - start
         progress(f"{name}: {mean:.1f} Gbit mean over {len(seeds)} seeds ({elapsed:.1f} s)")
@@ -143,7 +151,7 @@ def run_comparison(
                     "collisions": m.collisions,
                 }
             )
-    comparison = Comparison(scenario, seeds, rows, plans, metrics, solver_wall, latency)
+    comparison = Comparison(scenario, seeds, rows, plans, metrics, solver_wall, latency, training)
     comparison.summary = summarize(comparison)
     return comparison
 
@@ -163,6 +171,7 @@ def summarize(c: Comparison) -> dict[str, dict]:
             entry["slot_latency_us"] = lat["team_slot_us"]
             entry["deployed_agent_latency_us"] = lat["numpy_agent_us"]
             entry["deployed_slot_latency_us"] = lat["numpy_team_slot_us"]
+            entry["training"] = c.training.get(method, {})
             # How many team decisions fit in the time of one solve (torch and deployed numpy
             # executors), and how many whole episodes of decisions.
             entry["solver_time_over_slot_decision"] = solver_s / (lat["team_slot_us"] * 1e-6)
@@ -200,8 +209,10 @@ def format_table(c: Comparison) -> str:
         lines.append("MARL time per slot: deployed numpy executor / torch, batch 1, one CPU thread")
     for m in marl:
         e = c.summary[m]
+        tr = e["training"]
         lines.append(
-            f"{m}: one BCD/SCA solve takes as long as "
+            f"{m}: {tr['algo']} {tr['scheme']}, trained {tr['episodes']:,} episodes in "
+            f"{tr['minutes']:.0f} min; one BCD/SCA solve takes as long as "
             f"{e['solver_time_over_deployed_slot_decision']:,.0f} deployed team decisions "
             f"({e['solver_time_over_slot_decision']:,.0f} with torch; "
             f"{e['solver_time_over_episode_decisions']:,.0f} whole episodes with torch); "

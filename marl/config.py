@@ -61,6 +61,8 @@ class TrainConfig:
     """append a one-hot agent id to each observation (SPEC.md: opt-in)"""
     obs_time: bool = False
     """append t/T to observations and state (SPEC.md: opt-in)"""
+    obs_relative_scale: str = "area"
+    """divide relative positions in observations by the area (SPEC.md) or by the sense range"""
 
     # Bookkeeping.
     eval_every_episodes: int = 400
@@ -89,6 +91,11 @@ class TrainConfig:
             raise ValueError(f"--td-lambda: must be in [0, 1], got {self.td_lambda}")
         if not 0.0 < self.gamma <= 1.0:
             raise ValueError(f"--gamma: must be in (0, 1], got {self.gamma}")
+        if self.obs_relative_scale not in ("area", "sense"):
+            raise ValueError(
+                f"--obs-relative-scale: unknown value {self.obs_relative_scale!r}; "
+                "allowed: area, sense"
+            )
         if self.batch_episodes > self.buffer_episodes:
             raise ValueError("--batch-episodes: must not exceed --buffer-episodes")
 

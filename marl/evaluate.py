@@ -39,6 +39,8 @@ class Policy:
     team: Team
     config: TrainConfig
     trained_on: Scenario
+    counters: dict[str, float] = dataclasses.field(default_factory=dict)
+    """the training budget it took: episodes, updates, wall_s (seconds)"""
 
     def make_env(self, scenario: Scenario, num_envs: int) -> UplinkEnv:
         return make_env(self.config, scenario, num_envs)
@@ -54,7 +56,7 @@ def load_policy(path: str | Path) -> Policy:
     except (KeyError, RuntimeError, TypeError) as exc:
         raise CheckpointError(f"{path}: checkpoint content does not fit ({exc})") from None
     agents.eval()
-    return Policy(Team(agents), config, trained_on)
+    return Policy(Team(agents), config, trained_on, dict(data.get("counters", {})))
 
 
 def check_compatible(policy: Policy, scenario: Scenario) -> None:

@@ -28,6 +28,7 @@ def make_env(config: TrainConfig, scenario: Scenario, num_envs: int) -> UplinkEn
         device=config.device,
         obs_agent_id=config.agent_ids,
         obs_time=config.obs_time,
+        obs_relative_scale=config.obs_relative_scale,
     )
 
 

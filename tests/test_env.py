@@ -91,6 +91,29 @@ def test_observations_hide_what_is_out_of_range(tiny):
     assert vis_u.tolist() == [0.0, 1.0]
 
 
+def test_relative_positions_scaled_by_the_sense_range_on_request(tiny):
+    s = tiny.replace(
+        sense_range=150.0,
+        uav_start=[[0.0, 0.0], [100.0, 50.0]],
+        user_positions=[[100.0, 0.0], [600.0, 500.0], [300.0, 300.0]],
+    )
+    area = UplinkEnv(s, dtype=torch.float64).reset(seed=0)
+    sense = UplinkEnv(s, dtype=torch.float64, obs_relative_scale="sense").reset(seed=0)
+    ratio = s.area / s.sense_range
+    u, m = s.num_uavs, s.num_users
+    rel = slice(2 + (u - 1), 2 + 3 * (u - 1))  # the other UAV's relative x and y
+    assert sense.uav_obs[0, 0, rel].tolist() == pytest.approx([100.0 / 150.0, 50.0 / 150.0])
+    base = 2 + 3 * (u - 1) + m  # the GUs' relative x and y
+    assert torch.allclose(
+        sense.uav_obs[..., base : base + 2 * m], area.uav_obs[..., base : base + 2 * m] * ratio
+    )
+    # Own positions and everything else stay as SPEC.md scales them.
+    assert torch.equal(sense.uav_obs[..., :2], area.uav_obs[..., :2])
+    assert torch.equal(sense.state, area.state)
+    with pytest.raises(ValueError, match="obs_relative_scale"):
+        UplinkEnv(s, obs_relative_scale="meters")
+
+
 def test_explicit_layout_is_used(tiny):
     env = UplinkEnv(tiny, num_envs=2)
     start = np.array([[10.0, 10.0], [500.0, 500.0]])
