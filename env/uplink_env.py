@@ -41,6 +41,10 @@ class EnvStep:
     info: dict[str, torch.Tensor]
 
 
+# How observations scale relative positions: by the area (SPEC.md) or by the sensing range.
+RELATIVE_SCALES = ("area", "sense")
+
+
 class UplinkEnv:
     """B independent episodes of one scenario under one scheme.
 
@@ -81,9 +85,10 @@ class UplinkEnv:
         self.dtype = dtype
         self.obs_agent_id = obs_agent_id
         self.obs_time = obs_time
-        if obs_relative_scale not in ("area", "sense"):
+        if obs_relative_scale not in RELATIVE_SCALES:
             raise ValueError(
-                f"obs_relative_scale: unknown value {obs_relative_scale!r}; allowed: area, sense"
+                f"obs_relative_scale: unknown value {obs_relative_scale!r}; "
+                f"allowed: {', '.join(RELATIVE_SCALES)}"
             )
         self.obs_relative_scale = obs_relative_scale
         self.record_plans = record_plans
@@ -106,7 +111,6 @@ class UplinkEnv:
             num_envs, self.num_user_agents, max(self.layout.num_user_actions, 1), **opts
         )
         self._sense_sq = s.sense_range * s.sense_range
-        # Relative positions are scaled by 1/area (SPEC.md) or, opt-in, by 1/sense_range.
         self._rel_scale = s.area / (s.sense_range if obs_relative_scale == "sense" else s.area)
         # torch.compile fuses the slot into a few kernels (one-off compile of tens of seconds).
         self._kernel = (

@@ -8,6 +8,8 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
+from env.uplink_env import RELATIVE_SCALES
+
 ALGOS = ("hc_qmix", "qmix", "vdn", "idqn", "maddpg")
 SCHEMES = ("tapc", "tpc", "tc", "fdma_tac")
 
@@ -91,10 +93,10 @@ class TrainConfig:
             raise ValueError(f"--td-lambda: must be in [0, 1], got {self.td_lambda}")
         if not 0.0 < self.gamma <= 1.0:
             raise ValueError(f"--gamma: must be in (0, 1], got {self.gamma}")
-        if self.obs_relative_scale not in ("area", "sense"):
+        if self.obs_relative_scale not in RELATIVE_SCALES:
             raise ValueError(
                 f"--obs-relative-scale: unknown value {self.obs_relative_scale!r}; "
-                "allowed: area, sense"
+                f"allowed: {', '.join(RELATIVE_SCALES)}"
             )
         if self.batch_episodes > self.buffer_episodes:
             raise ValueError("--batch-episodes: must not exceed --buffer-episodes")

@@ -37,6 +37,12 @@ TINY_TRAIN = (
 )
 
 
+def evaluate_on_tiny(checkpoint, episodes, *extra):
+    """`python -m marl.evaluate` on the tiny scenario with --json, as a user runs it."""
+    args = ["--checkpoint", checkpoint, "--scenario", "scenarios/tiny.yaml"]
+    return run_module("marl.evaluate", *args, "--episodes", episodes, "--json", *extra)
+
+
 def test_mixer_is_monotone_in_every_agent_q():
     torch.manual_seed(0)
     mixer = QMixer(num_agents=9, state_dim=53)
@@ -122,18 +128,7 @@ def test_cli_smoke_writes_checkpoint_tensorboard_and_csv(tmp_path):
     rows = list(csv.DictReader(open(run / "metrics.csv")))
     assert [int(r["episodes"]) for r in rows] == [4, 8, 12]
     assert rows[-1]["eval_gamma_f_gbit"] != ""
-    ev = run_module(
-        "marl.evaluate",
-        "--checkpoint",
-        str(run / "checkpoint.pt"),
-        "--scenario",
-        "scenarios/tiny.yaml",
-        "--episodes",
-        "3",
-        "--json",
-        "--save-plans",
-        str(tmp_path / "plans"),
-    )
+    ev = evaluate_on_tiny(run / "checkpoint.pt", 3, "--save-plans", tmp_path / "plans")
     assert ev.returncode == 0, ev.stderr
     report = json.loads(ev.stdout)
     assert report["episodes"] == 3 and report["latency"]["agent_us"] > 0
@@ -240,16 +235,7 @@ def test_each_algo_trains_from_the_cli_and_evaluates(tmp_path, algo, scheme):
         run,
     )
     assert proc.returncode == 0, proc.stderr
-    ev = run_module(
-        "marl.evaluate",
-        "--checkpoint",
-        str(run / "checkpoint.pt"),
-        "--scenario",
-        "scenarios/tiny.yaml",
-        "--episodes",
-        "2",
-        "--json",
-    )
+    ev = evaluate_on_tiny(run / "checkpoint.pt", 2)
     assert ev.returncode == 0, ev.stderr
     assert json.loads(ev.stdout)["algo"] == algo
 
