@@ -5,7 +5,9 @@
 
 For each seed, the scenario's own rule draws the layout (GU positions and UAV starts); the
 BCD/SCA solver plans the episode knowing everything; the MARL policy plays it by distributed
-execution; reference plans hover where the UAVs start and over k-means centres; every other
+execution; reference plans hover where the UAVs start and over k-means centres; the local
+greedy rule of `marl.teacher` plays it on local observations only (what a hand-written
+distributed policy gets, and HC-QMIX's optional demonstrator); every other
 compatible checkpoint shipped in `checkpoints/` (other schemes, full sensing) is played too.
 Every plan is scored by `env.evaluate_plan`. The table reports, per method, the mean and
 spread over seeds of Gamma_f, total throughput and Jain index, the gap to the solver
@@ -24,16 +26,24 @@ import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-from env import Metrics, Plan, Scenario, evaluate_plan, load_scenario
+from env import Metrics, Plan, Scenario, UplinkEnv, evaluate_plan, load_scenario
 from env.cli import ArgumentParser, parse_seeds, run_cli
 from env.scenario import to_dict
 from experiments import figures
-from marl.evaluate import check_compatible, decision_latency, load_policy, rollout_plans
+from marl.evaluate import (
+    check_compatible,
+    decision_latency,
+    load_policy,
+    play_layouts,
+    rollout_plans,
+)
+from marl.teacher import LocalGreedyTeacher
 from solvers.bcd_sca import SolverSettings, solve_scenario
 from solvers.bound import upper_bound_gbit
 from solvers.reference import hover_at_centres_plan, hover_at_start_plan
 
 SOLVER = "bcd_sca"
+TEACHER = "local_greedy"
 DEFAULT_CHECKPOINT = "checkpoints/hc_qmix_tapc_paper.pt"
 COLUMNS = (
     "fairness_weighted_gbit",
@@ -115,6 +125,9 @@ def run_comparison(
             f"seed {seed}: BCD/SCA {result.metrics.fairness_weighted_gbit:.1f} Gbit in "
             f"{result.wall_s:.2f} s (bound {bounds[seed]:.1f})"
         )
+    env = UplinkEnv(scenario, num_envs=len(seeds), scheme="tapc")
+    for sc, plan, m in play_layouts(env, LocalGreedyTeacher(env), scenario, seeds):
+        record(TEACHER, sc.seed, plan, m)
     latency: dict[str, dict[str, float]] = {}
     training: dict[str, dict] = {}
     for name, path in checkpoints.items():
@@ -308,7 +321,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     def progress(line: str) -> None:
         print(line, file=sys.stderr, flush=True)
 
-    methods = ", ".join([SOLVER, *checkpoints, "hover_centres", "hover_start"])
+    methods = ", ".join([SOLVER, *checkpoints, "hover_centres", "hover_start", TEACHER])
     progress(f"comparing {methods} on seeds {args.seeds}")
     comparison = run_comparison(scenario, seeds, checkpoints, progress=progress)
     files = write_outputs(comparison, args.out)

@@ -35,6 +35,21 @@ class EpisodeBatch:
             filled=self.filled.to(device),
         )
 
+    @staticmethod
+    def cat(batches: list[EpisodeBatch]) -> EpisodeBatch:
+        """Episodes of several batches, in order, as one batch."""
+        kinds = batches[0].obs
+        return EpisodeBatch(
+            **{
+                key: {k: torch.cat([getattr(b, key)[k] for b in batches]) for k in kinds}
+                for key in ("obs", "avail", "actions")
+            },
+            **{
+                key: torch.cat([getattr(b, key) for b in batches])
+                for key in ("state", "reward", "filled")
+            },
+        )
+
 
 class EpisodeBuffer:
     """Ring buffer of the most recent `capacity` episodes."""

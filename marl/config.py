@@ -66,6 +66,18 @@ class TrainConfig:
     obs_relative_scale: str = "area"
     """divide relative positions in observations by the area (SPEC.md) or by the sense range"""
 
+    demo_episodes: int = 0
+    """episodes of the local greedy teacher (marl.teacher) kept for the whole run as
+    demonstrations, DQfD-style (Hester et al. 2018); 0 = pure HC-QMIX as in the paper"""
+    demo_pretrain_updates: int = 0
+    """updates on the demonstrations alone before the first collection"""
+    demo_batch: int = 8
+    """episodes of each batch of `batch_episodes` drawn from the demonstrations"""
+    demo_margin: float = 0.8
+    """large margin l of the demonstration loss max_a [Q_i(o, a) + l (a != a_E)] - Q_i(o, a_E)"""
+    demo_weight: float = 1.0
+    """weight of the demonstration loss beside the TD loss"""
+
     # Bookkeeping.
     eval_every_episodes: int = 400
     eval_episodes: int = 20
@@ -98,6 +110,23 @@ class TrainConfig:
                 f"--obs-relative-scale: unknown value {self.obs_relative_scale!r}; "
                 f"allowed: {', '.join(RELATIVE_SCALES)}"
             )
+        if self.demo_episodes < 0 or self.demo_pretrain_updates < 0:
+            raise ValueError("--demo-episodes and --demo-pretrain-updates: must be >= 0")
+        if self.demo_episodes:
+            if self.algo == "maddpg":
+                raise ValueError("--demo-episodes: only for the value-decomposition algorithms")
+            if not 1 <= self.demo_batch < self.batch_episodes:
+                raise ValueError(
+                    f"--demo-batch: must be in [1, {self.batch_episodes - 1}] "
+                    f"(below --batch-episodes), got {self.demo_batch}"
+                )
+            if self.demo_episodes < self.batch_episodes:
+                raise ValueError(
+                    f"--demo-episodes: must be 0 or >= --batch-episodes "
+                    f"({self.batch_episodes}), got {self.demo_episodes}"
+                )
+            if self.demo_margin < 0 or self.demo_weight < 0:
+                raise ValueError("--demo-margin and --demo-weight: must be >= 0")
         if self.batch_episodes > self.buffer_episodes:
             raise ValueError("--batch-episodes: must not exceed --buffer-episodes")
 

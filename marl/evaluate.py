@@ -30,6 +30,7 @@ from marl.config import TrainConfig
 from marl.deploy import NumpyAgent
 from marl.learner import build_agents
 from marl.rollout import Team, make_env, run_episodes
+from marl.teacher import LocalGreedyTeacher
 
 
 @dataclasses.dataclass
@@ -74,15 +75,22 @@ def rollout_plans(
 ) -> list[tuple[Scenario, Plan, Metrics]]:
     """Greedy episodes on the layouts of `seeds`; each (seed's scenario, plan, metrics)."""
     check_compatible(policy, scenario)
-    scenarios = [scenario.replace(seed=s) for s in seeds]
-    layouts = [s.layout() for s in scenarios]
     # The policy observes with the sensing range it was trained with (e.g. full sensing);
     # the physics, and the scoring, are the scenario's.
     sensing = scenario.replace(sense_range=policy.trained_on.sense_range)
-    env = policy.make_env(sensing, len(seeds))
+    return play_layouts(policy.make_env(sensing, len(seeds)), policy.team, scenario, seeds)
+
+
+def play_layouts(
+    env: UplinkEnv, team: Team | LocalGreedyTeacher, scenario: Scenario, seeds: Sequence[int]
+) -> list[tuple[Scenario, Plan, Metrics]]:
+    """`team` plays one episode of `env` (built with len(seeds) envs) on each seed's layout;
+    each plan is scored against the seed's scenario."""
+    scenarios = [scenario.replace(seed=s) for s in seeds]
+    layouts = [s.layout() for s in scenarios]
     run_episodes(
         env,
-        policy.team,
+        team,
         seed=0,
         uav_start=np.stack([lay[0] for lay in layouts]),
         user_xy=np.stack([lay[1] for lay in layouts]),

@@ -46,6 +46,34 @@ def agent_q_values(agents: nn.ModuleDict, obs: dict[str, torch.Tensor]) -> dict[
     return out
 
 
+def demonstration_margin_loss(
+    q: dict[str, torch.Tensor],
+    batch: EpisodeBatch,
+    rows: int,
+    margin: float,
+) -> tuple[torch.Tensor, float]:
+    """DQfD's supervised loss (Hester et al. 2018, eq. (2)) on each agent's own Q-values:
+    mean over the demonstrated agent-slots of max_a [Q_i(o, a) + l (a != a_E)] - Q_i(o, a_E).
+
+    q [B, T+1, N, A] per type; the first `rows` episodes of `batch` are demonstrations.
+    Returns the loss and the share of agent-slots whose greedy action is the demonstrated one.
+    """
+    total, agree, count = 0.0, 0.0, 0.0
+    filled = batch.filled[:rows].unsqueeze(-1)  # [D, T, 1]
+    for kind, values in q.items():
+        qk = values[:rows, :-1]
+        expert = batch.actions[kind][:rows].unsqueeze(-1)
+        avail = batch.avail[kind][:rows, :-1]
+        penalty = torch.full_like(qk, margin).scatter(-1, expert, 0.0)
+        best = (qk + penalty).masked_fill(~avail, -torch.inf).amax(-1)
+        gap = (best - qk.gather(-1, expert).squeeze(-1)) * filled
+        total = total + gap.sum()
+        matches = qk.detach().masked_fill(~avail, -torch.inf).argmax(-1) == expert.squeeze(-1)
+        agree += float((matches * filled).sum())
+        count += float(filled.sum()) * qk.shape[2]
+    return total / count, agree / count
+
+
 def td_lambda_targets(
     reward: torch.Tensor, next_value: torch.Tensor, terminal: torch.Tensor, gamma: float, lam: float
 ) -> torch.Tensor:
@@ -79,7 +107,11 @@ class ValueDecompositionLearner:
         self.target_agents.load_state_dict(self.agents.state_dict())
         self.target_mixer.load_state_dict(self.mixer.state_dict())
 
-    def loss(self, batch: EpisodeBatch) -> tuple[torch.Tensor, dict[str, float]]:
+    def loss(
+        self, batch: EpisodeBatch, demo_rows: int = 0
+    ) -> tuple[torch.Tensor, dict[str, float]]:
+        """The TD loss on the whole batch, plus the demonstration loss on its first
+        `demo_rows` episodes when they are demonstrations."""
         cfg = self.config
         kinds = list(self.agents)
         q = agent_q_values(self.agents, batch.obs)
@@ -118,6 +150,11 @@ class ValueDecompositionLearner:
             "target_mean": float((targets * mask).sum() / mask.sum()),
             "td_abs_mean": float(td.detach().abs().sum() / mask.sum()),
         }
+        if demo_rows:
+            margin_loss, agreement = demonstration_margin_loss(q, batch, demo_rows, cfg.demo_margin)
+            loss = loss + cfg.demo_weight * margin_loss
+            info["demo_margin_loss"] = float(margin_loss.detach())
+            info["demo_agreement"] = agreement
         return loss, info
 
     def state_dict(self) -> dict:
@@ -138,8 +175,8 @@ class ValueDecompositionLearner:
         self.optimizer.load_state_dict(data["optimizer"])
         self.updates = int(data["updates"])
 
-    def train_step(self, batch: EpisodeBatch) -> dict[str, float]:
-        loss, info = self.loss(batch)
+    def train_step(self, batch: EpisodeBatch, demo_rows: int = 0) -> dict[str, float]:
+        loss, info = self.loss(batch, demo_rows)
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         grad_norm = torch.nn.utils.clip_grad_norm_(self.params, self.config.grad_clip)

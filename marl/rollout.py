@@ -8,12 +8,17 @@ on another agent's observation (tested).
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import torch
 from torch import nn
 
 from env import Scenario, UplinkEnv
 from marl.buffer import EpisodeBatch
 from marl.config import TrainConfig
+
+if TYPE_CHECKING:
+    from marl.teacher import LocalGreedyTeacher
 
 # Evaluation layouts come from this seed range, which training's collection seeds never reach.
 EVAL_SEED = 2**62
@@ -46,11 +51,27 @@ def availability(out) -> dict[str, torch.Tensor]:
     return avail
 
 
+def explore(
+    greedy: torch.Tensor,
+    avail: torch.Tensor,
+    epsilon: float,
+    generator: torch.Generator | None = None,
+) -> torch.Tensor:
+    """Epsilon-greedy: each action [B, N] becomes a uniform available one with prob. epsilon."""
+    if epsilon <= 0:
+        return greedy
+    b, n = greedy.shape
+    chosen = torch.rand(b, n, generator=generator) < epsilon
+    random = torch.multinomial(avail.reshape(b * n, -1).float(), 1, generator=generator)
+    return torch.where(chosen, random.view(b, n), greedy)
+
+
 class Team:
     """The deployed policy: per-type Q-networks acting greedily (eq. (27)) or epsilon-greedily."""
 
     def __init__(self, agents: nn.ModuleDict) -> None:
         self.agents = agents
+        self.kinds = tuple(agents)
 
     def initial_state(self, batch: int, counts: dict[str, int]) -> dict[str, torch.Tensor]:
         return {k: net.initial_state(batch * counts[k]) for k, net in self.agents.items()}
@@ -70,19 +91,13 @@ class Team:
             b, n, d = obs[kind].shape
             q, new_hidden[kind] = net.step(obs[kind].reshape(b * n, d), hidden[kind])
             q = q.view(b, n, -1).masked_fill(~avail[kind], -torch.inf)
-            greedy = q.argmax(-1)
-            if epsilon > 0:
-                explore = torch.rand(b, n, generator=generator) < epsilon
-                flat = avail[kind].reshape(b * n, -1).float()
-                random = torch.multinomial(flat, 1, generator=generator).view(b, n)
-                greedy = torch.where(explore, random, greedy)
-            actions[kind] = greedy
+            actions[kind] = explore(q.argmax(-1), avail[kind], epsilon, generator)
         return actions, new_hidden
 
 
 def run_episodes(
     env: UplinkEnv,
-    team: Team,
+    team: Team | LocalGreedyTeacher,
     seed: int,
     epsilon=lambda t: 0.0,
     generator: torch.Generator | None = None,
@@ -94,23 +109,23 @@ def run_episodes(
     out = env.reset(seed=seed, uav_start=uav_start, user_xy=user_xy)
     counts = {"uav": env.num_uavs, "user": env.num_user_agents}
     hidden = team.initial_state(b, counts)
-    obs_seq = {k: [] for k in team.agents}
-    avail_seq = {k: [] for k in team.agents}
-    act_seq = {k: [] for k in team.agents}
+    obs_seq = {k: [] for k in team.kinds}
+    avail_seq = {k: [] for k in team.kinds}
+    act_seq = {k: [] for k in team.kinds}
     states, rewards = [], []
     for t in range(horizon):
         obs, avail = observations(out), availability(out)
-        for k in team.agents:
+        for k in team.kinds:
             obs_seq[k].append(obs[k])
             avail_seq[k].append(avail[k])
         states.append(out.state)
         actions, hidden = team.act(obs, avail, hidden, epsilon(t), generator)
-        for k in team.agents:
+        for k in team.kinds:
             act_seq[k].append(actions[k])
         out = env.step(actions["uav"], actions.get("user"))
         rewards.append(out.reward)
     obs, avail = observations(out), availability(out)
-    for k in team.agents:
+    for k in team.kinds:
         obs_seq[k].append(obs[k])
         avail_seq[k].append(avail[k])
     states.append(out.state)

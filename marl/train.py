@@ -5,6 +5,9 @@
 Writes `checkpoint.pt` (atomically, every few minutes, at the end and on SIGINT/SIGTERM),
 TensorBoard scalars (`charts/`, `losses/`) and `metrics.csv` into the run directory.
 The replay buffer is not checkpointed: a resumed run refills it before updating again.
+With `--demo-episodes N` the run first plays N episodes of `marl.teacher`'s local greedy
+policy into a second buffer that it keeps throughout (replayed the same on resume), optionally
+pretrains on them alone, then fills `--demo-batch` episodes of every batch from it (DQfD).
 """
 
 from __future__ import annotations
@@ -42,6 +45,7 @@ from marl.config import TrainConfig
 from marl.learner import ValueDecompositionLearner, build_agents, build_mixer
 from marl.maddpg import MADDPGLearner
 from marl.rollout import EVAL_SEED, Team, make_env, run_episodes
+from marl.teacher import LocalGreedyTeacher
 
 CSV_FIELDS = (
     "episodes",
@@ -90,6 +94,11 @@ class Trainer:
             )
         self.buffer = EpisodeBuffer(
             config.buffer_episodes, self.scenario.horizon, shapes, self.env.state_dim
+        )
+        self.demos = (
+            EpisodeBuffer(config.demo_episodes, self.scenario.horizon, shapes, self.env.state_dim)
+            if config.demo_episodes
+            else None
         )
         self.generator = torch.Generator().manual_seed(config.seed)
         self.counters = {
@@ -157,6 +166,48 @@ class Trainer:
         self.counters["slots"] += k * self.scenario.horizon
         return float(self.env.fairness_weighted.mean()) / 1e9
 
+    def collect_demonstrations(self) -> float:
+        """Fill the demonstration buffer with teacher episodes; returns their mean Gamma_f.
+
+        Their layouts come from a seed range that training's collections never reach
+        (collection c uses seed * 1e9 + c), so they are replayed identically on resume."""
+        cfg, values = self.config, []
+        teacher = LocalGreedyTeacher(self.env)
+        for i in range(math.ceil(cfg.demo_episodes / cfg.num_envs)):
+            batch = run_episodes(self.env, teacher, seed=cfg.seed * 10**9 + 5 * 10**8 + i)
+            self.demos.add(batch)
+            values.append(float(self.env.fairness_weighted.mean()) / 1e9)
+        return float(np.mean(values))
+
+    def sample(self) -> tuple[Any, int]:
+        """A training batch and how many of its first episodes are demonstrations."""
+        cfg = self.config
+        if self.demos is None:
+            return self.buffer.sample(cfg.batch_episodes, self.generator), 0
+        own = self.buffer.sample(cfg.batch_episodes - cfg.demo_batch, self.generator)
+        demos = self.demos.sample(cfg.demo_batch, self.generator)
+        return type(own).cat([demos, own]), cfg.demo_batch
+
+    @property
+    def updates_per_target_copy(self) -> int:
+        """The main loop's cadence of target copies, counted in updates."""
+        cfg = self.config
+        copies = cfg.target_update_episodes / cfg.num_envs
+        return max(1, round(copies * cfg.updates_per_collection))
+
+    def pretrain(self, log, writer) -> None:
+        """Updates on the demonstrations alone (DQfD's pre-training phase)."""
+        cfg = self.config
+        for i in tqdm(range(cfg.demo_pretrain_updates), desc="pretrain", disable=None):
+            batch = self.demos.sample(cfg.batch_episodes, self.generator)
+            info = self.learner.train_step(batch.to(cfg.device), demo_rows=cfg.batch_episodes)
+            if (i + 1) % self.updates_per_target_copy == 0:
+                self.learner.update_targets()
+            if (i + 1) % 50 == 0 or i + 1 == cfg.demo_pretrain_updates:
+                writer.add_scalar("losses/demo_agreement", info["demo_agreement"], i + 1)
+                log.writerow({"episodes": 0, "slots": 0, "updates": i + 1, "loss": info["loss"]})
+        self.learner.update_targets()
+
     def evaluate(self) -> float:
         """Greedy distributed execution on the fixed evaluation seeds; mean Gamma_f (Gbit)."""
         run_episodes(self.eval_env, self.team, seed=EVAL_SEED)
@@ -198,13 +249,27 @@ class Trainer:
         bar = tqdm(total=cfg.episodes, initial=self.counters["episodes"], unit="ep", disable=None)
         last_eval = self.evaluations[-1][1] if self.evaluations else math.nan
         try:
+            if self.demos is not None:
+                demo_value = self.collect_demonstrations()
+                bar.write(f"{self.demos.size} demonstrations, mean {demo_value:.1f} Gbit")
+                if self.learner.updates == 0 and cfg.demo_pretrain_updates:
+                    self.pretrain(log, writer)
+                    last_eval = self.evaluate()
+                    self.evaluations.append([0, last_eval])
+                    writer.add_scalar("charts/eval_gamma_f_gbit", last_eval, 0)
+                    log.writerow({"episodes": 0, "eval_gamma_f_gbit": round(last_eval, 4)})
+                    bar.write(f"after pretraining: evaluation {last_eval:.1f} Gbit")
+            own_batch = cfg.batch_episodes - (cfg.demo_batch if self.demos is not None else 0)
             while not self.finished(start):
                 train_value = self.collect()
                 info = {"loss": math.nan}
-                if self.buffer.size >= cfg.batch_episodes:
+                if self.buffer.size >= own_batch:
                     for _ in range(cfg.updates_per_collection):
-                        batch = self.buffer.sample(cfg.batch_episodes, self.generator)
-                        info = self.learner.train_step(batch.to(cfg.device))
+                        batch, demo_rows = self.sample()
+                        batch = batch.to(cfg.device)
+                        # MADDPG (never given demonstrations) takes the batch alone.
+                        step = self.learner.train_step
+                        info = step(batch, demo_rows) if demo_rows else step(batch)
                 episodes = self.counters["episodes"]
                 if episodes - self.counters["last_target_episode"] >= cfg.target_update_episodes:
                     self.learner.update_targets()
@@ -224,6 +289,8 @@ class Trainer:
                     writer.add_scalar("losses/td_loss", info["loss"], episodes)
                     writer.add_scalar("losses/grad_norm", info["grad_norm"], episodes)
                     writer.add_scalar("losses/q_taken_mean", info["q_taken_mean"], episodes)
+                    if "demo_agreement" in info:
+                        writer.add_scalar("losses/demo_agreement", info["demo_agreement"], episodes)
                 log.writerow(
                     {
                         "episodes": episodes,

@@ -9,7 +9,7 @@ import nbformat
 import pytest
 from nbclient import NotebookClient
 
-from experiments.compare import COLUMNS, SOLVER, run_comparison, write_outputs
+from experiments.compare import COLUMNS, SOLVER, TEACHER, run_comparison, write_outputs
 from marl.train import Trainer
 
 from .conftest import ROOT, run_module, small_config
@@ -43,7 +43,7 @@ def test_compare_cli_on_tiny_with_two_seeds(tiny_checkpoint, tmp_path):
     assert proc.returncode == 0, proc.stderr
     report = json.loads(proc.stdout)
     summary = report["summary"]
-    methods = {SOLVER, "hc_qmix_tapc_tiny", "hover_centres", "hover_start"}
+    methods = {SOLVER, TEACHER, "hc_qmix_tapc_tiny", "hover_centres", "hover_start"}
     assert set(summary) == methods
     for method in methods:
         for col in COLUMNS:

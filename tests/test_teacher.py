@@ -1,0 +1,128 @@
+"""The local greedy teacher (a baseline and HC-QMIX's optional demonstrator) and DQfD's loss."""
+
+import pytest
+import torch
+
+from env import Scenario, UplinkEnv
+from marl.learner import demonstration_margin_loss
+from marl.rollout import run_episodes
+from marl.teacher import LocalGreedyTeacher
+from marl.train import Trainer
+
+from .conftest import run_module, small_config
+
+WIDE = dict(area=2000.0, horizon=20, sense_range=500.0)
+
+
+def first_actions(scenario: Scenario, uav_start, user_xy):
+    env = UplinkEnv(scenario, num_envs=1)
+    out = env.reset(uav_start=uav_start, user_xy=user_xy)
+    teacher = LocalGreedyTeacher(env)
+    obs = {"uav": out.uav_obs, "user": out.user_obs}
+    avail = {"uav": out.uav_avail > 0, "user": out.user_avail > 0}
+    hidden = teacher.initial_state(1, {"uav": env.num_uavs})
+    actions, _ = teacher.act(obs, avail, hidden)
+    return actions["uav"][0].tolist(), actions["user"][0].tolist()
+
+
+def test_teacher_chases_a_visible_user_and_searches_towards_the_centre_otherwise():
+    sc = Scenario(num_uavs=1, num_users=1, **WIDE)
+    top = sc.power_levels - 1  # UAV 1 at full power: index 1 * b + (b - 1)
+    assert first_actions(sc, [[300, 100]], [[600, 100]]) == ([0], [sc.power_levels + top])
+    # Out of sight: the UAV heads for the centre (+y is the larger offset); the GU, seeing no
+    # UAV, keeps its last association (none yet: UAV 1).
+    assert first_actions(sc, [[300, 100]], [[1900, 1900]]) == ([1], [sc.power_levels + top])
+
+
+def test_teacher_leaves_a_user_to_a_closer_uav_in_sight():
+    sc = Scenario(num_uavs=2, num_users=1, **WIDE)
+    uav, user = first_actions(sc, [[500, 300], [900, 300]], [[800, 300]])
+    # UAV 1 would chase +x but UAV 2 is closer to the GU: UAV 1 searches (+y, to the centre).
+    assert uav == [1, 2]
+    assert user[0] // sc.power_levels == 2
+
+
+def test_teacher_lifts_the_worst_served_user():
+    # One UAV between two GUs: the nearer always wins the scheduling, so only a UAV that
+    # turns to the GU with the lower average gets both served.
+    sc = Scenario(num_uavs=1, num_users=2, **WIDE)
+    env = UplinkEnv(sc, num_envs=1)
+    run_episodes(
+        env,
+        LocalGreedyTeacher(env),
+        seed=0,
+        uav_start=[[1000, 1000]],
+        user_xy=[[1200, 1000], [700, 1000]],
+    )
+    assert (env.cumulative > 0).all()
+
+
+def test_teacher_is_decentralized(tiny):
+    env = UplinkEnv(tiny, num_envs=1)
+    out = env.reset(seed=3)
+    teacher = LocalGreedyTeacher(env)
+    obs = {"uav": out.uav_obs, "user": out.user_obs}
+    avail = {"uav": out.uav_avail > 0, "user": out.user_avail > 0}
+    hidden = teacher.initial_state(1, {"uav": 2})
+    base, _ = teacher.act(obs, avail, hidden)
+    torch.manual_seed(0)
+    for kind, n in (("uav", 2), ("user", 3)):
+        for other in range(n):
+            changed = {k: v.clone() for k, v in obs.items()}
+            changed[kind][0, other] = torch.rand_like(changed[kind][0, other])
+            acts, _ = teacher.act(changed, avail, hidden)
+            for k2, a in acts.items():
+                for i in range(a.shape[1]):
+                    if (k2, i) != (kind, other):
+                        assert a[0, i] == base[k2][0, i]
+
+
+def test_margin_loss_vanishes_only_when_the_expert_action_leads_by_the_margin(tiny):
+    env = UplinkEnv(tiny, num_envs=2)
+    batch = run_episodes(env, LocalGreedyTeacher(env), seed=0)
+    q = {}
+    for kind, actions in batch.actions.items():
+        a = batch.avail[kind].shape[-1]
+        expert = torch.nn.functional.one_hot(actions, a).float()
+        q[kind] = torch.cat([expert, expert[:, -1:]], 1)  # [B, T+1, N, A]: expert leads by 1
+    loss, agreement = demonstration_margin_loss(q, batch, rows=2, margin=0.8)
+    assert float(loss) == pytest.approx(0.0) and agreement == 1.0
+    loss, _ = demonstration_margin_loss(q, batch, rows=2, margin=1.5)
+    assert float(loss) == pytest.approx(0.5)
+    flipped = {k: -v for k, v in q.items()}
+    loss, agreement = demonstration_margin_loss(flipped, batch, rows=2, margin=0.8)
+    assert float(loss) == pytest.approx(1.8) and agreement == 0.0
+
+
+def test_pretraining_on_demonstrations_imitates_the_teacher(tiny, tmp_path):
+    cfg = small_config(
+        tmp_path,
+        hidden=32,
+        batch_episodes=8,
+        episodes=8,
+        lr=3e-3,
+        demo_episodes=16,
+        demo_batch=2,
+        demo_pretrain_updates=150,
+    )
+    trainer = Trainer(cfg)
+    trainer.collect_demonstrations()
+    batch = trainer.demos.sample(8, trainer.generator)
+    _, before = trainer.learner.loss(batch, demo_rows=8)
+    trainer.run()
+    _, after = trainer.learner.loss(batch, demo_rows=8)
+    assert trainer.learner.updates > cfg.demo_pretrain_updates
+    assert after["demo_agreement"] > 0.75 > 3 * before["demo_agreement"]
+
+
+@pytest.mark.parametrize(
+    "flags, message",
+    [
+        (["--demo-episodes", "40", "--demo-batch", "40"], "--demo-batch"),
+        (["--demo-episodes", "2"], "--demo-episodes"),
+        (["--demo-episodes", "40", "--algo", "maddpg"], "value-decomposition"),
+    ],
+)
+def test_bad_demonstration_settings_are_named(tmp_path, flags, message):
+    proc = run_module("marl.train", "--episodes", 1, "--run-dir", tmp_path, *flags)
+    assert proc.returncode != 0 and message in proc.stderr and "Traceback" not in proc.stderr
