@@ -51,7 +51,8 @@ class UplinkEnv:
     Each episode's layout (UAV starts and GU positions) is the scenario's explicit one when it
     gives positions, otherwise drawn uniformly in the area at `reset(seed)`, as in the paper's
     training (Section 6.1); pass `uav_start`/`user_xy` to `reset` to fix layouts per episode.
-    Extra observation features (`obs_agent_id`, `obs_time`) are opt-in departures, and so is
+    Extra observation features (`obs_agent_id`, `obs_time`, `obs_last_action`: a UAV's last
+    move, one-hot, as PyMARL's agents see by default) are opt-in departures, and so is
     `obs_relative_scale="sense"`: relative positions divided by the sensing range (in [-1, 1])
     instead of SPEC.md's area (in [-0.25, 0.25] at the paper's 500 m of 2000 m).
     `compile=True` runs each slot through `torch.compile` (same numbers, faster at large B).
@@ -71,6 +72,7 @@ class UplinkEnv:
         dtype: torch.dtype = torch.float32,
         obs_agent_id: bool = False,
         obs_time: bool = False,
+        obs_last_action: bool = False,
         obs_relative_scale: str = "area",
         record_plans: bool = True,
         compile: bool = False,
@@ -85,6 +87,7 @@ class UplinkEnv:
         self.dtype = dtype
         self.obs_agent_id = obs_agent_id
         self.obs_time = obs_time
+        self.obs_last_action = obs_last_action
         if obs_relative_scale not in RELATIVE_SCALES:
             raise ValueError(
                 f"obs_relative_scale: unknown value {obs_relative_scale!r}; "
@@ -99,7 +102,10 @@ class UplinkEnv:
         u, m = s.num_uavs, s.num_users
         self.num_uavs, self.num_users = u, m
         self.num_user_agents = m if self.layout.user_agents else 0
-        self.uav_obs_dim = 2 + 3 * (u - 1) + 5 * m + (u if obs_agent_id else 0) + int(obs_time)
+        moves = self.layout.num_uav_actions if obs_last_action else 0
+        self.uav_obs_dim = (
+            2 + 3 * (u - 1) + 5 * m + (u if obs_agent_id else 0) + int(obs_time) + moves
+        )
         self.user_obs_dim = 2 + (u + 1) + 1 + 3 * u + (m if obs_agent_id else 0) + int(obs_time)
         self.state_dim = 2 * u + 2 * m + m * (u + 1) + m + m + int(obs_time)
         opts = {"device": self.device, "dtype": dtype}
@@ -172,6 +178,7 @@ class UplinkEnv:
             self.cumulative,
             self.last_association,
             self.last_power,
+            None,
             t0,
             zeros,
             info,
@@ -268,7 +275,9 @@ class UplinkEnv:
             "power": power,
             "uav_xy": uav_xy,
         }
-        out = self._observe(uav_xy, rel, sq_dist, average, association, power, t, reward, info)
+        out = self._observe(
+            uav_xy, rel, sq_dist, average, association, power, uav_actions, t, reward, info
+        )
         return uav_xy, cumulative, fairness_weighted, total_bits, association, power, out
 
     # ------------------------------------------------------------------ observations
@@ -280,11 +289,14 @@ class UplinkEnv:
         average: torch.Tensor,
         last_association: torch.Tensor,
         last_power: torch.Tensor,
+        last_move: torch.Tensor | None,
         t: torch.Tensor,
         reward: torch.Tensor,
         info: dict[str, torch.Tensor],
     ) -> EnvStep:
-        """Observations (eqs. (12)-(13)) and state (eq. (14)) per SPEC.md, feature-major."""
+        """Observations (eqs. (12)-(13)) and state (eq. (14)) per SPEC.md, feature-major.
+
+        last_move [B, U]: the UAV actions just played (None before the first slot)."""
         s = self.scenario
         b, u, m = self.num_envs, self.num_uavs, self.num_users
         inv_area = 1.0 / s.area
@@ -320,6 +332,12 @@ class UplinkEnv:
             uav_parts.append(self._uav_ids.expand(b, u, u))
         if time_feature is not None:
             uav_parts.append(time_feature.unsqueeze(1).expand(b, u, 1))
+        if self.obs_last_action:
+            moves = self.layout.num_uav_actions
+            if last_move is None:
+                uav_parts.append(q.new_zeros(b, u, moves))
+            else:
+                uav_parts.append(F.one_hot(last_move, moves).to(self.dtype))
         uav_obs = torch.cat(uav_parts, -1)
 
         one_hot = F.one_hot(last_association, u + 1).to(self.dtype)

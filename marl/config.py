@@ -63,6 +63,9 @@ class TrainConfig:
     """append a one-hot agent id to each observation (SPEC.md: opt-in)"""
     obs_time: bool = False
     """append t/T to observations and state (SPEC.md: opt-in)"""
+    obs_last_action: bool = False
+    """append each UAV's last move (one-hot) to its observation, as PyMARL does by default
+    (a GU's observation holds its last association and power already)"""
     obs_relative_scale: str = "area"
     """divide relative positions in observations by the area (SPEC.md) or by the sense range"""
 
@@ -77,6 +80,13 @@ class TrainConfig:
     """large margin l of the demonstration loss max_a [Q_i(o, a) + l (a != a_E)] - Q_i(o, a_E)"""
     demo_weight: float = 1.0
     """weight of the demonstration loss beside the TD loss"""
+    demo_relabel: bool = False
+    """also label the agents' own episodes with the teacher's actions and apply the
+    demonstration loss to them (DAgger, Ross et al. 2011): imitation on the states the
+    learner itself reaches"""
+    demo_anneal_episodes: int = 0
+    """the demonstration loss weight falls linearly to 0 over this many collected episodes,
+    leaving the TD loss alone (0 = constant weight)"""
 
     # Bookkeeping.
     eval_every_episodes: int = 400
@@ -112,6 +122,12 @@ class TrainConfig:
             )
         if self.demo_episodes < 0 or self.demo_pretrain_updates < 0:
             raise ValueError("--demo-episodes and --demo-pretrain-updates: must be >= 0")
+        if self.demo_anneal_episodes < 0:
+            raise ValueError(
+                f"--demo-anneal-episodes: must be >= 0, got {self.demo_anneal_episodes}"
+            )
+        if self.demo_relabel and not self.demo_episodes:
+            raise ValueError("--demo-relabel: needs --demo-episodes (the teacher's own episodes)")
         if self.demo_episodes:
             if self.algo == "maddpg":
                 raise ValueError("--demo-episodes: only for the value-decomposition algorithms")

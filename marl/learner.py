@@ -55,14 +55,16 @@ def demonstration_margin_loss(
     """DQfD's supervised loss (Hester et al. 2018, eq. (2)) on each agent's own Q-values:
     mean over the demonstrated agent-slots of max_a [Q_i(o, a) + l (a != a_E)] - Q_i(o, a_E).
 
-    q [B, T+1, N, A] per type; the first `rows` episodes of `batch` are demonstrations.
+    q [B, T+1, N, A] per type; the first `rows` episodes of `batch` carry the demonstrator's
+    actions a_E: `batch.expert` when it holds labels, else the actions played.
     Returns the loss and the share of agent-slots whose greedy action is the demonstrated one.
     """
+    labels = batch.expert if batch.expert is not None else batch.actions
     total, agree, count = 0.0, 0.0, 0.0
     filled = batch.filled[:rows].unsqueeze(-1)  # [D, T, 1]
     for kind, values in q.items():
         qk = values[:rows, :-1]
-        expert = batch.actions[kind][:rows].unsqueeze(-1)
+        expert = labels[kind][:rows].unsqueeze(-1)
         avail = batch.avail[kind][:rows, :-1]
         penalty = torch.full_like(qk, margin).scatter(-1, expert, 0.0)
         best = (qk + penalty).masked_fill(~avail, -torch.inf).amax(-1)
@@ -108,10 +110,10 @@ class ValueDecompositionLearner:
         self.target_mixer.load_state_dict(self.mixer.state_dict())
 
     def loss(
-        self, batch: EpisodeBatch, demo_rows: int = 0
+        self, batch: EpisodeBatch, demo_rows: int = 0, demo_weight: float | None = None
     ) -> tuple[torch.Tensor, dict[str, float]]:
-        """The TD loss on the whole batch, plus the demonstration loss on its first
-        `demo_rows` episodes when they are demonstrations."""
+        """The TD loss on the whole batch, plus `demo_weight` (default: the config's) times
+        the demonstration loss on its first `demo_rows` episodes, which carry labels."""
         cfg = self.config
         kinds = list(self.agents)
         q = agent_q_values(self.agents, batch.obs)
@@ -152,7 +154,8 @@ class ValueDecompositionLearner:
         }
         if demo_rows:
             margin_loss, agreement = demonstration_margin_loss(q, batch, demo_rows, cfg.demo_margin)
-            loss = loss + cfg.demo_weight * margin_loss
+            weight = cfg.demo_weight if demo_weight is None else demo_weight
+            loss = loss + weight * margin_loss
             info["demo_margin_loss"] = float(margin_loss.detach())
             info["demo_agreement"] = agreement
         return loss, info
@@ -175,8 +178,10 @@ class ValueDecompositionLearner:
         self.optimizer.load_state_dict(data["optimizer"])
         self.updates = int(data["updates"])
 
-    def train_step(self, batch: EpisodeBatch, demo_rows: int = 0) -> dict[str, float]:
-        loss, info = self.loss(batch, demo_rows)
+    def train_step(
+        self, batch: EpisodeBatch, demo_rows: int = 0, demo_weight: float | None = None
+    ) -> dict[str, float]:
+        loss, info = self.loss(batch, demo_rows, demo_weight)
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         grad_norm = torch.nn.utils.clip_grad_norm_(self.params, self.config.grad_clip)

@@ -2,13 +2,13 @@
 baseline of its own ("local greedy" in the comparison).
 
 It reads nothing but each agent's own observation vector (SPEC.md "Observations and state")
-and keeps one integer of memory per UAV, so it runs under exactly the information pattern of
-the distributed MARL policies, and an agent's action never depends on another agent's
-observation (tested). Its rules:
+and remembers each UAV's last move (what `obs_last_action` shows a learner), so it runs under
+the information pattern of the distributed MARL policies, and an agent's action never depends
+on another agent's observation (tested). Its rules:
 - UAV: among the visible GUs that no visible other UAV is closer to, head for the one with
   the lowest average throughput (the Jain index of eq. (8) rewards lifting the worst GU).
-  Moves go along the axis of the larger offset. With no such GU, keep a search heading
-  (first towards the area's centre) and turn clockwise at the area's edge.
+  Moves go along the axis of the larger offset. With no such GU, search: repeat the last move
+  (the first towards the area's centre), turning clockwise at the area's edge.
 - GU: request the nearest visible UAV at full power; with no UAV in sight, keep the last
   association (UAV 1 at the start).
 """
@@ -19,6 +19,7 @@ import torch
 
 from env.schemes import Scheme
 from env.uplink_env import UplinkEnv
+from marl.buffer import EpisodeBatch
 from marl.rollout import explore
 
 
@@ -40,7 +41,7 @@ class LocalGreedyTeacher:
         self.kinds = ("uav", "user") if env.num_user_agents else ("uav",)
 
     def initial_state(self, batch: int, counts: dict[str, int]) -> dict[str, torch.Tensor]:
-        """Search headings per UAV, -1 = not chosen yet (set from the first observation)."""
+        """Each UAV's last move, -1 = none yet."""
         return {"uav": torch.full((batch, counts["uav"]), -1, dtype=torch.long)}
 
     @torch.no_grad()
@@ -52,17 +53,29 @@ class LocalGreedyTeacher:
         epsilon: float = 0.0,
         generator: torch.Generator | None = None,
     ) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:
-        uav, heading = self.uav_actions(obs["uav"], hidden["uav"])
+        uav = self.uav_actions(obs["uav"], hidden["uav"])
         actions = {"uav": explore(uav, avail["uav"], epsilon, generator)}
         if "user" in self.kinds:
             user = self.user_actions(obs["user"])
             actions["user"] = explore(user, avail["user"], epsilon, generator)
-        return actions, {"uav": heading}
+        return actions, {"uav": actions["uav"]}
 
-    def uav_actions(
-        self, obs: torch.Tensor, heading: torch.Tensor
-    ) -> tuple[torch.Tensor, torch.Tensor]:
-        """obs [B, U, D] -> (directions [B, U], new headings [B, U])."""
+    @torch.no_grad()
+    def label(self, batch: EpisodeBatch) -> dict[str, torch.Tensor]:
+        """The teacher's action [B, T, N] at every slot of recorded episodes (DAgger's labels),
+        its search heading being the move each UAV actually made in the slot before."""
+        played = batch.actions["uav"]
+        b, t, _ = played.shape
+        previous = torch.cat([torch.full_like(played[:, :1], -1), played[:, :-1]], 1)
+        flat = {k: v[:, :-1].reshape(b * t, *v.shape[2:]) for k, v in batch.obs.items()}
+        uav = self.uav_actions(flat["uav"], previous.reshape(b * t, -1))
+        labels = {"uav": uav.view(b, t, -1)}
+        if "user" in self.kinds:
+            labels["user"] = self.user_actions(flat["user"]).view(b, t, -1)
+        return labels
+
+    def uav_actions(self, obs: torch.Tensor, last_move: torch.Tensor) -> torch.Tensor:
+        """obs [B, U, D] and last moves [B, U] (-1 = none) -> directions [B, U]."""
         u, m = self.u, self.m
         own = obs[..., 0:2]
         o = 2
@@ -84,12 +97,12 @@ class LocalGreedyTeacher:
         offset = torch.gather(gu_rel, -2, target.unsqueeze(-1).expand(*target.shape, 2))
         chase = greedy_axis_move(offset[..., 0, 0], offset[..., 0, 1])
         towards_centre = greedy_axis_move(0.5 - own[..., 0], 0.5 - own[..., 1])
-        heading = torch.where(heading < 0, towards_centre, heading)
+        heading = torch.where(last_move < 0, towards_centre, last_move)
         steps = torch.tensor([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]]) * self.step
         ahead = own + steps[heading]
         leaving = ((ahead < 0) | (ahead > 1)).any(-1)
         heading = torch.where(leaving, (heading + 3) % 4, heading)
-        return torch.where(candidate.any(-1), chase, heading), heading
+        return torch.where(candidate.any(-1), chase, heading)
 
     def user_actions(self, obs: torch.Tensor) -> torch.Tensor:
         """obs [B, M, D] -> GU actions [B, M] in the scheme's action layout."""

@@ -92,11 +92,13 @@ class Trainer:
                 self.env.user_obs_dim,
                 self.env.layout.num_user_actions,
             )
+        horizon, labels = self.scenario.horizon, config.demo_relabel
         self.buffer = EpisodeBuffer(
-            config.buffer_episodes, self.scenario.horizon, shapes, self.env.state_dim
+            config.buffer_episodes, horizon, shapes, self.env.state_dim, expert=labels
         )
+        self.teacher = LocalGreedyTeacher(self.env) if config.demo_episodes else None
         self.demos = (
-            EpisodeBuffer(config.demo_episodes, self.scenario.horizon, shapes, self.env.state_dim)
+            EpisodeBuffer(config.demo_episodes, horizon, shapes, self.env.state_dim, labels)
             if config.demo_episodes
             else None
         )
@@ -160,6 +162,8 @@ class Trainer:
             epsilon=lambda t: self.epsilon(base_slots + t * k),
             generator=self.generator,
         )
+        if self.config.demo_relabel:
+            batch.expert = self.teacher.label(batch)
         self.buffer.add(batch)
         self.counters["collections"] += 1
         self.counters["episodes"] += k
@@ -172,21 +176,32 @@ class Trainer:
         Their layouts come from a seed range that training's collections never reach
         (collection c uses seed * 1e9 + c), so they are replayed identically on resume."""
         cfg, values = self.config, []
-        teacher = LocalGreedyTeacher(self.env)
         for i in range(math.ceil(cfg.demo_episodes / cfg.num_envs)):
-            batch = run_episodes(self.env, teacher, seed=cfg.seed * 10**9 + 5 * 10**8 + i)
+            batch = run_episodes(self.env, self.teacher, seed=cfg.seed * 10**9 + 5 * 10**8 + i)
+            batch.expert = batch.actions if cfg.demo_relabel else None
             self.demos.add(batch)
             values.append(float(self.env.fairness_weighted.mean()) / 1e9)
         return float(np.mean(values))
 
     def sample(self) -> tuple[Any, int]:
-        """A training batch and how many of its first episodes are demonstrations."""
+        """A training batch and how many of its first episodes carry the teacher's labels:
+        the demonstrations, and with `demo_relabel` the agents' own episodes too."""
         cfg = self.config
         if self.demos is None:
             return self.buffer.sample(cfg.batch_episodes, self.generator), 0
         own = self.buffer.sample(cfg.batch_episodes - cfg.demo_batch, self.generator)
         demos = self.demos.sample(cfg.demo_batch, self.generator)
-        return type(own).cat([demos, own]), cfg.demo_batch
+        labelled = cfg.batch_episodes if cfg.demo_relabel else cfg.demo_batch
+        return type(own).cat([demos, own]), labelled
+
+    def demo_weight(self) -> float:
+        """The demonstration loss weight now: constant, or annealed to 0 over episodes."""
+        cfg = self.config
+        if not cfg.demo_anneal_episodes:
+            return cfg.demo_weight
+        return cfg.demo_weight * max(
+            0.0, 1.0 - self.counters["episodes"] / cfg.demo_anneal_episodes
+        )
 
     @property
     def updates_per_target_copy(self) -> int:
@@ -269,7 +284,10 @@ class Trainer:
                         batch = batch.to(cfg.device)
                         # MADDPG (never given demonstrations) takes the batch alone.
                         step = self.learner.train_step
-                        info = step(batch, demo_rows) if demo_rows else step(batch)
+                        if demo_rows:
+                            info = step(batch, demo_rows, self.demo_weight())
+                        else:
+                            info = step(batch)
                 episodes = self.counters["episodes"]
                 if episodes - self.counters["last_target_episode"] >= cfg.target_update_episodes:
                     self.learner.update_targets()

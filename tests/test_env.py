@@ -114,6 +114,21 @@ def test_relative_positions_scaled_by_the_sense_range_on_request(tiny):
         UplinkEnv(s, obs_relative_scale="meters")
 
 
+def test_last_move_appended_on_request(tiny):
+    plain = UplinkEnv(tiny, num_envs=2)
+    env = UplinkEnv(tiny, num_envs=2, obs_last_action=True)
+    assert env.uav_obs_dim == plain.uav_obs_dim + 4
+    out = env.reset(seed=0)
+    assert torch.equal(out.uav_obs[..., -4:], torch.zeros(2, 2, 4))
+    moves = torch.tensor([[0, 3], [2, 1]])
+    out = env.step(moves, torch.zeros(2, 3, dtype=torch.long))
+    assert torch.equal(out.uav_obs[..., -4:].argmax(-1), moves)
+    assert torch.equal(out.uav_obs[..., -4:].sum(-1), torch.ones(2, 2))
+    plain.reset(seed=0)
+    reference = plain.step(moves, torch.zeros(2, 3, dtype=torch.long))
+    assert torch.equal(out.uav_obs[..., :-4], reference.uav_obs)
+
+
 def test_explicit_layout_is_used(tiny):
     env = UplinkEnv(tiny, num_envs=2)
     start = np.array([[10.0, 10.0], [500.0, 500.0]])

@@ -121,8 +121,43 @@ def test_pretraining_on_demonstrations_imitates_the_teacher(tiny, tmp_path):
         (["--demo-episodes", "40", "--demo-batch", "40"], "--demo-batch"),
         (["--demo-episodes", "2"], "--demo-episodes"),
         (["--demo-episodes", "40", "--algo", "maddpg"], "value-decomposition"),
+        (["--demo-relabel"], "--demo-relabel"),
     ],
 )
 def test_bad_demonstration_settings_are_named(tmp_path, flags, message):
     proc = run_module("marl.train", "--episodes", 1, "--run-dir", tmp_path, *flags)
     assert proc.returncode != 0 and message in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_teacher_labels_its_own_episodes_with_the_actions_it_played(tiny):
+    env = UplinkEnv(tiny, num_envs=3)
+    teacher = LocalGreedyTeacher(env)
+    batch = run_episodes(env, teacher, seed=5)
+    labels = teacher.label(batch)
+    for kind in ("uav", "user"):
+        assert torch.equal(labels[kind], batch.actions[kind])
+    # Along exploring (epsilon) play, the labels are what the teacher would have done instead.
+    noisy = run_episodes(env, teacher, seed=5, epsilon=lambda t: 0.5)
+    differs = teacher.label(noisy)["uav"] != noisy.actions["uav"]
+    assert differs.any() and not differs.all()
+
+
+def test_relabelled_training_keeps_labels_and_anneals_the_demonstration_weight(tmp_path):
+    cfg = small_config(
+        tmp_path,
+        batch_episodes=8,
+        episodes=8,
+        demo_episodes=8,
+        demo_batch=2,
+        demo_relabel=True,
+        demo_anneal_episodes=16,
+        demo_weight=2.0,
+    )
+    trainer = Trainer(cfg)
+    assert trainer.demo_weight() == 2.0
+    trainer.run()
+    assert trainer.demo_weight() == pytest.approx(1.0)
+    batch, labelled = trainer.sample()
+    assert labelled == 8 and batch.expert is not None
+    own = trainer.buffer.sample(4)
+    assert torch.equal(own.expert["uav"], trainer.teacher.label(own)["uav"])
