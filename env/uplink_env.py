@@ -16,6 +16,7 @@ import torch
 import torch.nn.functional as F
 
 from env import physics
+from env.local_rule import LocalGreedyRule
 from env.plan import Plan
 from env.scenario import Scenario
 from env.schemes import ActionLayout, Scheme, action_layout, decode_user_actions
@@ -52,7 +53,9 @@ class UplinkEnv:
     gives positions, otherwise drawn uniformly in the area at `reset(seed)`, as in the paper's
     training (Section 6.1); pass `uav_start`/`user_xy` to `reset` to fix layouts per episode.
     Extra observation features (`obs_agent_id`, `obs_time`, `obs_last_action`: a UAV's last
-    move, one-hot, as PyMARL's agents see by default) are opt-in departures, and so is
+    move, one-hot, as PyMARL's agents see by default; `obs_advice`: the action the local
+    greedy rule of `env.local_rule` suggests from the same observation, one-hot, for
+    residual learning on top of it) are opt-in departures, and so is
     `obs_relative_scale="sense"`: relative positions divided by the sensing range (in [-1, 1])
     instead of SPEC.md's area (in [-0.25, 0.25] at the paper's 500 m of 2000 m).
     `compile=True` runs each slot through `torch.compile` (same numbers, faster at large B).
@@ -73,6 +76,7 @@ class UplinkEnv:
         obs_agent_id: bool = False,
         obs_time: bool = False,
         obs_last_action: bool = False,
+        obs_advice: bool = False,
         obs_relative_scale: str = "area",
         record_plans: bool = True,
         compile: bool = False,
@@ -88,6 +92,7 @@ class UplinkEnv:
         self.obs_agent_id = obs_agent_id
         self.obs_time = obs_time
         self.obs_last_action = obs_last_action
+        self.obs_advice = obs_advice
         if obs_relative_scale not in RELATIVE_SCALES:
             raise ValueError(
                 f"obs_relative_scale: unknown value {obs_relative_scale!r}; "
@@ -102,11 +107,11 @@ class UplinkEnv:
         u, m = s.num_uavs, s.num_users
         self.num_uavs, self.num_users = u, m
         self.num_user_agents = m if self.layout.user_agents else 0
-        moves = self.layout.num_uav_actions if obs_last_action else 0
-        self.uav_obs_dim = (
-            2 + 3 * (u - 1) + 5 * m + (u if obs_agent_id else 0) + int(obs_time) + moves
-        )
+        moves = self.layout.num_uav_actions
+        self.uav_obs_dim = 2 + 3 * (u - 1) + 5 * m + (u if obs_agent_id else 0) + int(obs_time)
+        self.uav_obs_dim += moves * (int(obs_last_action) + int(obs_advice))
         self.user_obs_dim = 2 + (u + 1) + 1 + 3 * u + (m if obs_agent_id else 0) + int(obs_time)
+        self.user_obs_dim += self.layout.num_user_actions if obs_advice else 0
         self.state_dim = 2 * u + 2 * m + m * (u + 1) + m + m + int(obs_time)
         opts = {"device": self.device, "dtype": dtype}
         self._power_values = torch.as_tensor(s.power_values, **opts)
@@ -118,6 +123,7 @@ class UplinkEnv:
         )
         self._sense_sq = s.sense_range * s.sense_range
         self._rel_scale = s.area / (s.sense_range if obs_relative_scale == "sense" else s.area)
+        self.local_rule = LocalGreedyRule(s, self.scheme, s.area / self._rel_scale)
         # torch.compile fuses the slot into a few kernels (one-off compile of tens of seconds).
         self._kernel = (
             torch.compile(self._slot, dynamic=False, fullgraph=True) if compile else self._slot
@@ -332,13 +338,17 @@ class UplinkEnv:
             uav_parts.append(self._uav_ids.expand(b, u, u))
         if time_feature is not None:
             uav_parts.append(time_feature.unsqueeze(1).expand(b, u, 1))
+        moves = self.layout.num_uav_actions
         if self.obs_last_action:
-            moves = self.layout.num_uav_actions
             if last_move is None:
                 uav_parts.append(q.new_zeros(b, u, moves))
             else:
                 uav_parts.append(F.one_hot(last_move, moves).to(self.dtype))
         uav_obs = torch.cat(uav_parts, -1)
+        if self.obs_advice:
+            previous = last_move if last_move is not None else uav_xy.new_full((b, u), -1).long()
+            advice = self.local_rule.uav_actions(uav_obs, previous)
+            uav_obs = torch.cat([uav_obs, F.one_hot(advice, moves).to(self.dtype)], -1)
 
         one_hot = F.one_hot(last_association, u + 1).to(self.dtype)
         if self.num_user_agents:
@@ -355,6 +365,10 @@ class UplinkEnv:
             if time_feature is not None:
                 user_parts.append(time_feature.unsqueeze(1).expand(b, m, 1))
             user_obs = torch.cat(user_parts, -1)
+            if self.obs_advice:
+                advice = self.local_rule.user_actions(user_obs)
+                actions = self.layout.num_user_actions
+                user_obs = torch.cat([user_obs, F.one_hot(advice, actions).to(self.dtype)], -1)
         else:
             user_obs = self._no_user_obs
 

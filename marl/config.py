@@ -59,6 +59,8 @@ class TrainConfig:
     """0 = one-step targets as in eq. (26); > 0 = TD(lambda) targets (PyMARL's q_lambda)"""
     updates_per_collection: int = 1
     """gradient updates after each collection of num_envs episodes"""
+    agent_input_layers: int = 1
+    """FC layers (ReLU between) before each local Q-network's GRU; the paper's is 1"""
     obs_agent_id: bool = False
     """append a one-hot agent id to each observation (SPEC.md: opt-in)"""
     obs_time: bool = False
@@ -66,6 +68,9 @@ class TrainConfig:
     obs_last_action: bool = False
     """append each UAV's last move (one-hot) to its observation, as PyMARL does by default
     (a GU's observation holds its last association and power already)"""
+    obs_advice: bool = False
+    """append the action the local greedy rule (env.local_rule) suggests from the agent's own
+    observation, one-hot: residual learning on top of a hand-written rule"""
     obs_relative_scale: str = "area"
     """divide relative positions in observations by the area (SPEC.md) or by the sense range"""
 
@@ -102,7 +107,8 @@ class TrainConfig:
             raise ValueError(
                 f"--scheme: unknown value {self.scheme!r}; allowed: {', '.join(SCHEMES)}"
             )
-        for name in ("num_envs", "hidden", "buffer_episodes", "batch_episodes", "eval_episodes"):
+        positive = ("num_envs", "hidden", "buffer_episodes", "batch_episodes", "eval_episodes")
+        for name in (*positive, "agent_input_layers"):
             if getattr(self, name) < 1:
                 raise ValueError(
                     f"--{name.replace('_', '-')}: must be >= 1, got {getattr(self, name)}"

@@ -34,6 +34,7 @@ def make_env(config: TrainConfig, scenario: Scenario, num_envs: int) -> UplinkEn
         obs_agent_id=config.agent_ids,
         obs_time=config.obs_time,
         obs_last_action=config.obs_last_action,
+        obs_advice=config.obs_advice,
         obs_relative_scale=config.obs_relative_scale,
     )
 

@@ -1,43 +1,26 @@
-"""A hand-written local policy: the demonstrator for HC-QMIX's optional demonstrations and a
-baseline of its own ("local greedy" in the comparison).
+"""The local greedy rule (`env.local_rule`) played as a policy: the demonstrator for
+HC-QMIX's optional demonstrations and a baseline of its own ("local_greedy" in the comparison).
 
-It reads nothing but each agent's own observation vector (SPEC.md "Observations and state")
-and remembers each UAV's last move (what `obs_last_action` shows a learner), so it runs under
-the information pattern of the distributed MARL policies, and an agent's action never depends
-on another agent's observation (tested). Its rules:
-- UAV: among the visible GUs that no visible other UAV is closer to, head for the one with
-  the lowest average throughput (the Jain index of eq. (8) rewards lifting the worst GU).
-  Moves go along the axis of the larger offset. With no such GU, search: repeat the last move
-  (the first towards the area's centre), turning clockwise at the area's edge.
-- GU: request the nearest visible UAV at full power; with no UAV in sight, keep the last
-  association (UAV 1 at the start).
+It reads nothing but each agent's own observation vector and remembers each UAV's last move
+(what `obs_last_action` shows a learner), so it runs under the information pattern of the
+distributed MARL policies, and an agent's action never depends on another agent's
+observation (tested).
 """
 
 from __future__ import annotations
 
 import torch
 
-from env.schemes import Scheme
 from env.uplink_env import UplinkEnv
 from marl.buffer import EpisodeBatch
 from marl.rollout import explore
-
-
-def greedy_axis_move(dx: torch.Tensor, dy: torch.Tensor) -> torch.Tensor:
-    """The direction index (0 +x, 1 +y, 2 -x, 3 -y) along the larger of |dx|, |dy|."""
-    along_x = torch.where(dx >= 0, 0, 2)
-    along_y = torch.where(dy >= 0, 1, 3)
-    return torch.where(dx.abs() >= dy.abs(), along_x, along_y)
 
 
 class LocalGreedyTeacher:
     """Acts like `marl.rollout.Team` (same `initial_state` and `act`) from local observations."""
 
     def __init__(self, env: UplinkEnv) -> None:
-        s = env.scenario
-        self.scheme = env.scheme
-        self.u, self.m, self.levels = env.num_uavs, env.num_users, s.power_levels
-        self.step = s.step_length / s.area  # one move in the units of the own-xy feature
+        self.rule = env.local_rule
         self.kinds = ("uav", "user") if env.num_user_agents else ("uav",)
 
     def initial_state(self, batch: int, counts: dict[str, int]) -> dict[str, torch.Tensor]:
@@ -53,10 +36,10 @@ class LocalGreedyTeacher:
         epsilon: float = 0.0,
         generator: torch.Generator | None = None,
     ) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:
-        uav = self.uav_actions(obs["uav"], hidden["uav"])
+        uav = self.rule.uav_actions(obs["uav"], hidden["uav"])
         actions = {"uav": explore(uav, avail["uav"], epsilon, generator)}
         if "user" in self.kinds:
-            user = self.user_actions(obs["user"])
+            user = self.rule.user_actions(obs["user"])
             actions["user"] = explore(user, avail["user"], epsilon, generator)
         return actions, {"uav": actions["uav"]}
 
@@ -68,54 +51,8 @@ class LocalGreedyTeacher:
         b, t, _ = played.shape
         previous = torch.cat([torch.full_like(played[:, :1], -1), played[:, :-1]], 1)
         flat = {k: v[:, :-1].reshape(b * t, *v.shape[2:]) for k, v in batch.obs.items()}
-        uav = self.uav_actions(flat["uav"], previous.reshape(b * t, -1))
+        uav = self.rule.uav_actions(flat["uav"], previous.reshape(b * t, -1))
         labels = {"uav": uav.view(b, t, -1)}
         if "user" in self.kinds:
-            labels["user"] = self.user_actions(flat["user"]).view(b, t, -1)
+            labels["user"] = self.rule.user_actions(flat["user"]).view(b, t, -1)
         return labels
-
-    def uav_actions(self, obs: torch.Tensor, last_move: torch.Tensor) -> torch.Tensor:
-        """obs [B, U, D] and last moves [B, U] (-1 = none) -> directions [B, U]."""
-        u, m = self.u, self.m
-        own = obs[..., 0:2]
-        o = 2
-        uav_vis = obs[..., o : o + u - 1] > 0
-        n = u - 1
-        uav_rel = torch.stack([obs[..., o + n : o + 2 * n], obs[..., o + 2 * n : o + 3 * n]], -1)
-        o += 3 * (u - 1)
-        gu_vis = obs[..., o : o + m] > 0
-        gu_rel = torch.stack([obs[..., o + m : o + 2 * m], obs[..., o + 2 * m : o + 3 * m]], -1)
-        gu_avg = obs[..., o + 3 * m : o + 4 * m]
-        # A GU is left to another UAV when a UAV in sight is strictly closer to it.
-        own_sq = (gu_rel**2).sum(-1)  # [B, U, M]
-        other_sq = ((gu_rel.unsqueeze(-3) - uav_rel.unsqueeze(-2)) ** 2).sum(-1)  # [B,U,U-1,M]
-        claimed = (uav_vis.unsqueeze(-1) & (other_sq < own_sq.unsqueeze(-2))).any(-2)
-        candidate = gu_vis & ~claimed
-        # Lowest average first; the distance term only breaks ties (both are O(1) features).
-        score = (gu_avg + 1e-3 * own_sq).masked_fill(~candidate, torch.inf)
-        target = score.argmin(-1, keepdim=True)
-        offset = torch.gather(gu_rel, -2, target.unsqueeze(-1).expand(*target.shape, 2))
-        chase = greedy_axis_move(offset[..., 0, 0], offset[..., 0, 1])
-        towards_centre = greedy_axis_move(0.5 - own[..., 0], 0.5 - own[..., 1])
-        heading = torch.where(last_move < 0, towards_centre, last_move)
-        steps = torch.tensor([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]]) * self.step
-        ahead = own + steps[heading]
-        leaving = ((ahead < 0) | (ahead > 1)).any(-1)
-        heading = torch.where(leaving, (heading + 3) % 4, heading)
-        return torch.where(candidate.any(-1), chase, heading)
-
-    def user_actions(self, obs: torch.Tensor) -> torch.Tensor:
-        """obs [B, M, D] -> GU actions [B, M] in the scheme's action layout."""
-        u, b = self.u, self.levels
-        last = obs[..., 2 : 3 + u].argmax(-1)  # 0 = none, else UAV index + 1
-        o = 2 + (u + 1) + 1
-        vis = obs[..., o : o + u] > 0
-        sq = obs[..., o + u : o + 2 * u] ** 2 + obs[..., o + 2 * u : o + 3 * u] ** 2
-        nearest = sq.masked_fill(~vis, torch.inf).argmin(-1) + 1
-        kept = torch.where(last > 0, last, torch.ones_like(last))
-        association = torch.where(vis.any(-1), nearest, kept)
-        if self.scheme is Scheme.TAPC:
-            return association * b + (b - 1)
-        if self.scheme is Scheme.TPC:
-            return torch.full_like(association, b - 1)
-        return association  # FDMA-TAC
