@@ -6,8 +6,9 @@
 For each seed, the scenario's own rule draws the layout (GU positions and UAV starts); the
 BCD/SCA solver plans the episode knowing everything; the MARL policy plays it by distributed
 execution; reference plans hover where the UAVs start and over k-means centres; the local
-greedy rule of `marl.teacher` plays it on local observations only (what a hand-written
-distributed policy gets, and HC-QMIX's optional demonstrator); every other
+greedy rule of `env.local_rule` plays it on local observations only (what a hand-written
+distributed policy gets, and HC-QMIX's optional demonstrator), and once more seeing every
+entity (its price of partial observation); every other
 compatible checkpoint shipped in `checkpoints/` (other schemes, full sensing) is played too.
 Every plan is scored by `env.evaluate_plan`. The table reports, per method, the mean and
 spread over seeds of Gamma_f, total throughput and Jain index, the gap to the solver
@@ -44,6 +45,7 @@ from solvers.reference import hover_at_centres_plan, hover_at_start_plan
 
 SOLVER = "bcd_sca"
 TEACHER = "local_greedy"
+TEACHER_FULL = "local_greedy_full_sensing"
 DEFAULT_CHECKPOINT = "checkpoints/hc_qmix_tapc_paper.pt"
 COLUMNS = (
     "fairness_weighted_gbit",
@@ -125,9 +127,13 @@ def run_comparison(
             f"seed {seed}: BCD/SCA {result.metrics.fairness_weighted_gbit:.1f} Gbit in "
             f"{result.wall_s:.2f} s (bound {bounds[seed]:.1f})"
         )
-    env = UplinkEnv(scenario, num_envs=len(seeds), scheme="tapc")
-    for sc, plan, m in play_layouts(env, LocalGreedyTeacher(env), scenario, seeds):
-        record(TEACHER, sc.seed, plan, m)
+    # The local rule under the scenario's sensing and seeing every entity (observation only:
+    # physics and scoring stay the scenario's): its price of partial observation.
+    full_sight = scenario.replace(sense_range=scenario.area * 2**0.5)
+    for name, sensing in ((TEACHER, scenario), (TEACHER_FULL, full_sight)):
+        env = UplinkEnv(sensing, num_envs=len(seeds), scheme="tapc")
+        for sc, plan, m in play_layouts(env, LocalGreedyTeacher(env), scenario, seeds):
+            record(name, sc.seed, plan, m)
     latency: dict[str, dict[str, float]] = {}
     training: dict[str, dict] = {}
     for name, path in checkpoints.items():
@@ -321,7 +327,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     def progress(line: str) -> None:
         print(line, file=sys.stderr, flush=True)
 
-    methods = ", ".join([SOLVER, *checkpoints, "hover_centres", "hover_start", TEACHER])
+    references = ["hover_centres", "hover_start", TEACHER, TEACHER_FULL]
+    methods = ", ".join([SOLVER, *checkpoints, *references])
     progress(f"comparing {methods} on seeds {args.seeds}")
     comparison = run_comparison(scenario, seeds, checkpoints, progress=progress)
     files = write_outputs(comparison, args.out)

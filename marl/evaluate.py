@@ -116,21 +116,35 @@ def _median_us(step, repeats: int) -> float:
 def decision_latency(policy: Policy, scenario: Scenario, repeats: int = 300) -> dict[str, float]:
     """Median microseconds of one agent's decision (batch 1, one CPU thread) and of a whole
     team's slot (every agent's decision, one after another), for the torch networks and for
-    the numpy executor a deployed agent would run (`marl.deploy`)."""
+    the numpy executor a deployed agent would run (`marl.deploy`). A policy trained with
+    `obs_advice` also runs the local greedy rule (torch) on board: its time is included."""
     env = policy.make_env(scenario, 1)
+    rule = env.local_rule if policy.config.obs_advice else None
     out = env.reset(seed=0)
     obs = {"uav": out.uav_obs[0], "user": out.user_obs[0]}
     agents = list(policy.team.agents.items())
     deployed = {kind: NumpyAgent(net) for kind, net in agents}
     obs_np = {kind: obs[kind].numpy() for kind, _ in agents}
 
+    def advise(kind: str, i: int):
+        """The advice feature's cost: the rule on the agent's own observation."""
+        x = obs[kind][i : i + 1]
+        if rule is None:
+            return lambda: None
+        if kind == "uav":
+            return lambda: rule.uav_actions(x, torch.full((1,), -1))
+        return lambda: rule.user_actions(x)
+
     def torch_step(kind: str, i: int):
-        net = policy.team.agents[kind]
-        return lambda: net.step(obs[kind][i : i + 1], net.initial_state(1))[0].argmax(-1)
+        net, advice = policy.team.agents[kind], advise(kind, i)
+        return lambda: (
+            advice(),
+            net.step(obs[kind][i : i + 1], net.initial_state(1))[0].argmax(-1),
+        )
 
     def numpy_step(kind: str, i: int):
-        agent = deployed[kind]
-        return lambda: agent.act(obs_np[kind][i], agent.initial_state())
+        agent, advice = deployed[kind], advise(kind, i)
+        return lambda: (advice(), agent.act(obs_np[kind][i], agent.initial_state()))
 
     threads = torch.get_num_threads()
     torch.set_num_threads(1)

@@ -9,7 +9,14 @@ import nbformat
 import pytest
 from nbclient import NotebookClient
 
-from experiments.compare import COLUMNS, SOLVER, TEACHER, run_comparison, write_outputs
+from experiments.compare import (
+    COLUMNS,
+    SOLVER,
+    TEACHER,
+    TEACHER_FULL,
+    run_comparison,
+    write_outputs,
+)
 from marl.train import Trainer
 
 from .conftest import ROOT, run_module, small_config
@@ -43,7 +50,7 @@ def test_compare_cli_on_tiny_with_two_seeds(tiny_checkpoint, tmp_path):
     assert proc.returncode == 0, proc.stderr
     report = json.loads(proc.stdout)
     summary = report["summary"]
-    methods = {SOLVER, TEACHER, "hc_qmix_tapc_tiny", "hover_centres", "hover_start"}
+    methods = {SOLVER, TEACHER, TEACHER_FULL, "hc_qmix_tapc_tiny", "hover_centres", "hover_start"}
     assert set(summary) == methods
     for method in methods:
         for col in COLUMNS:
@@ -52,6 +59,11 @@ def test_compare_cli_on_tiny_with_two_seeds(tiny_checkpoint, tmp_path):
     assert summary[SOLVER]["gap_to_solver"]["max"] == 0.0
     assert summary[SOLVER]["solver_wall_s"]["mean"] > 0
     assert summary["hc_qmix_tapc_tiny"]["slot_latency_us"] > 0
+    assert (
+        summary[TEACHER]["plans_with_violations"]
+        == summary[TEACHER_FULL]["plans_with_violations"]
+        == 0
+    )
     assert summary["hc_qmix_tapc_tiny"]["solver_time_over_slot_decision"] > 0
     training = summary["hc_qmix_tapc_tiny"]["training"]
     assert (training["algo"], training["scheme"], training["episodes"]) == ("hc_qmix", "tapc", 8)

@@ -57,6 +57,31 @@ def test_teacher_lifts_the_worst_served_user():
     assert (env.cumulative > 0).all()
 
 
+@pytest.mark.parametrize("scheme", ["tapc", "tpc", "fdma_tac"])
+def test_advice_in_the_observation_is_what_the_teacher_plays(paper, scheme):
+    plain = UplinkEnv(paper, num_envs=4, scheme=scheme, obs_last_action=True)
+    advised = UplinkEnv(paper, num_envs=4, scheme=scheme, obs_last_action=True, obs_advice=True)
+    teacher = LocalGreedyTeacher(plain)
+    a_uav, a_user = plain.layout.num_uav_actions, plain.layout.num_user_actions
+    assert advised.uav_obs_dim == plain.uav_obs_dim + a_uav
+    assert advised.user_obs_dim == plain.user_obs_dim + a_user
+    out, out_advised = plain.reset(seed=2), advised.reset(seed=2)
+    hidden = teacher.initial_state(4, {"uav": 4})
+    changed = 0
+    for _ in range(30):
+        obs = {"uav": out.uav_obs, "user": out.user_obs}
+        avail = {"uav": out.uav_avail > 0, "user": out.user_avail > 0}
+        previous = hidden["uav"]
+        actions, hidden = teacher.act(obs, avail, hidden)
+        assert torch.equal(out_advised.uav_obs[..., :-a_uav], out.uav_obs)
+        assert torch.equal(out_advised.uav_obs[..., -a_uav:].argmax(-1), actions["uav"])
+        assert torch.equal(out_advised.user_obs[..., -a_user:].argmax(-1), actions["user"])
+        changed += int((actions["uav"] != previous).sum())
+        out = plain.step(actions["uav"], actions["user"])
+        out_advised = advised.step(actions["uav"], actions["user"])
+    assert changed > 16  # the UAVs turned, so the advice was more than "keep going"
+
+
 def test_teacher_is_decentralized(tiny):
     env = UplinkEnv(tiny, num_envs=1)
     out = env.reset(seed=3)
