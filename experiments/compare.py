@@ -129,7 +129,9 @@ def run_comparison(
         )
     # The local rule under the scenario's sensing and seeing every entity (observation only:
     # physics and scoring stay the scenario's): its price of partial observation.
-    full_sight = scenario.replace(sense_range=scenario.area * 2**0.5)
+    # 1.5 x the side sees the whole square (the diagonal is 1.41 x) and, for the paper, is
+    # scenarios/paper_full_sensing.yaml's 3000 m.
+    full_sight = scenario.replace(sense_range=max(scenario.sense_range, 1.5 * scenario.area))
     for name, sensing in ((TEACHER, scenario), (TEACHER_FULL, full_sight)):
         env = UplinkEnv(sensing, num_envs=len(seeds), scheme="tapc")
         for sc, plan, m in play_layouts(env, LocalGreedyTeacher(env), scenario, seeds):

@@ -1,7 +1,7 @@
 """Distributed execution of a trained policy, scored by the env's plan evaluator.
 
-    python -m marl.evaluate --checkpoint C [--scenario S] [--episodes N] [--seed K] [--json]
-        [--save-plans DIR]
+    python -m marl.evaluate (--checkpoint C | --local-rule) [--scenario S] [--episodes N]
+        [--seed K] [--json] [--save-plans DIR]
 
 Episode i uses the layout the scenario's own rule draws for seed K + i (the same layouts the
 solver and the comparison see). Each agent acts greedily on its own observation and GRU
@@ -180,7 +180,13 @@ def summarize(results: list[tuple[Scenario, Plan, Metrics]]) -> dict:
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = ArgumentParser(prog="python -m marl.evaluate", description=__doc__.split("\n\n")[0])
-    parser.add_argument("--checkpoint", required=True)
+    source = parser.add_mutually_exclusive_group(required=True)
+    source.add_argument("--checkpoint")
+    source.add_argument(
+        "--local-rule",
+        action="store_true",
+        help="play the local greedy rule (env.local_rule, TAPC) instead of a checkpoint",
+    )
     parser.add_argument("--scenario", default="scenarios/paper.yaml")
     parser.add_argument("--episodes", type=int, default=20)
     parser.add_argument("--seed", type=int, default=1000, help="first layout seed")
@@ -192,24 +198,25 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.seed < 0:
         raise ValueError(f"--seed: must be >= 0, got {args.seed}")
     scenario = load_scenario(args.scenario)
-    policy = load_policy(args.checkpoint)
     seeds = list(range(args.seed, args.seed + args.episodes))
-    results = rollout_plans(policy, scenario, seeds)
-    report = summarize(results)
-    report.update(
-        checkpoint=args.checkpoint,
-        algo=policy.config.algo,
-        scheme=policy.config.scheme,
-        seeds=[seeds[0], seeds[-1]],
-        latency=decision_latency(policy, scenario),
-    )
+    report: dict = {}
+    if args.local_rule:
+        env = UplinkEnv(scenario, num_envs=len(seeds), scheme="tapc")
+        results = play_layouts(env, LocalGreedyTeacher(env), scenario, seeds)
+        report.update(summarize(results), checkpoint=None, algo="local_rule", scheme="tapc")
+    else:
+        policy = load_policy(args.checkpoint)
+        results = rollout_plans(policy, scenario, seeds)
+        report.update(summarize(results), checkpoint=args.checkpoint)
+        report.update(algo=policy.config.algo, scheme=policy.config.scheme)
+        report["latency"] = decision_latency(policy, scenario)
+    report["seeds"] = [seeds[0], seeds[-1]]
     if args.save_plans:
         for (_, plan, _), seed in zip(results, seeds, strict=True):
             plan.save(Path(args.save_plans) / f"plan_seed{seed}.npz")
     if args.json:
         print(json.dumps(report))
         return 0
-    lat = report["latency"]
     print(
         f"{report['algo']}/{report['scheme']} on {report['episodes']} layouts (seeds "
         f"{seeds[0]}-{seeds[-1]}): Gamma_f {report['fairness_weighted_gbit_mean']:.2f} "
@@ -218,6 +225,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         f"collisions {report['collisions']}, plans with violations "
         f"{report['plans_with_violations']}"
     )
+    if args.local_rule:
+        return 0
+    lat = report["latency"]
     print(
         f"decision latency (batch 1, one CPU thread): {lat['agent_us']:.0f} us per agent and "
         f"{lat['team_slot_us']:.0f} us per team slot with torch; {lat['numpy_agent_us']:.0f} us "

@@ -1,5 +1,7 @@
 """The local greedy teacher (a baseline and HC-QMIX's optional demonstrator) and DQfD's loss."""
 
+import json
+
 import pytest
 import torch
 
@@ -186,3 +188,16 @@ def test_relabelled_training_keeps_labels_and_anneals_the_demonstration_weight(t
     assert labelled == 8 and batch.expert is not None
     own = trainer.buffer.sample(4)
     assert torch.equal(own.expert["uav"], trainer.teacher.label(own)["uav"])
+
+
+def test_the_local_rule_is_evaluated_from_the_cli():
+    args = ["--local-rule", "--scenario", "scenarios/tiny.yaml", "--episodes", 3, "--json"]
+    proc = run_module("marl.evaluate", *args)
+    assert proc.returncode == 0, proc.stderr
+    report = json.loads(proc.stdout)
+    assert (report["algo"], report["episodes"], report["plans_with_violations"]) == (
+        "local_rule",
+        3,
+        0,
+    )
+    assert report["fairness_weighted_gbit_mean"] > 0
