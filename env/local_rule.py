@@ -20,8 +20,9 @@ import torch
 from env.scenario import Scenario
 from env.schemes import Scheme
 
-# Weight of (distance / sense range)^2 against the normalized average throughput. On 100
-# random layouts of the paper scenario 0.2 gave 178 Gbit (TAPC), 0 gave 173 and 0.6 gave 169.
+# Weight of (distance / sense range)^2 against the normalized average throughput. On the paper
+# scenario (`python -m marl.evaluate --local-rule --episodes 100 --seed 1000`) 0.2 gave
+# 172.5 Gbit, 0 gave 167.1 and 0.6 gave 166.8.
 DISTANCE_WEIGHT = 0.2
 
 
@@ -60,7 +61,7 @@ class LocalGreedyRule:
         other_sq = ((gu_rel.unsqueeze(-3) - uav_rel.unsqueeze(-2)) ** 2).sum(-1)  # [B,U,U-1,M]
         claimed = (uav_vis.unsqueeze(-1) & (other_sq < own_sq.unsqueeze(-2))).any(-2)
         candidate = gu_vis & ~claimed
-        # Lowest average first; the distance term only breaks ties (both are O(1) features).
+        # Lowest average first, nearer GUs preferred among similar averages.
         score = (gu_avg + DISTANCE_WEIGHT * self.to_sense**2 * own_sq).masked_fill(
             ~candidate, torch.inf
         )

@@ -7,7 +7,9 @@ TensorBoard scalars (`charts/`, `losses/`) and `metrics.csv` into the run direct
 The replay buffer is not checkpointed: a resumed run refills it before updating again.
 With `--demo-episodes N` the run first plays N episodes of `marl.teacher`'s local greedy
 policy into a second buffer that it keeps throughout (replayed the same on resume), optionally
-pretrains on them alone, then fills `--demo-batch` episodes of every batch from it (DQfD).
+pretrains on them alone, then fills `--demo-batch` episodes of every batch from it and adds
+DQfD's margin loss on them; `--demo-relabel` puts the teacher's labels on the agents' own
+episodes as well (DAgger) and `--demo-anneal-episodes` fades the margin loss out.
 """
 
 from __future__ import annotations
@@ -309,6 +311,7 @@ class Trainer:
                     writer.add_scalar("losses/q_taken_mean", info["q_taken_mean"], episodes)
                     if "demo_agreement" in info:
                         writer.add_scalar("losses/demo_agreement", info["demo_agreement"], episodes)
+                        writer.add_scalar("charts/demo_weight", self.demo_weight(), episodes)
                 log.writerow(
                     {
                         "episodes": episodes,
