@@ -207,8 +207,9 @@ def summarize(c: Comparison) -> dict[str, dict]:
 
 
 def format_table(c: Comparison) -> str:
+    width = max(32, *(len(m) for m in c.summary))
     head = (
-        f"{'method':32s} {'Gamma_f Gbit':>16s} {'total Gbit':>11s} {'Jain':>6s} "
+        f"{'method':{width}s} {'Gamma_f Gbit':>16s} {'total Gbit':>11s} {'Jain':>6s} "
         f"{'gap solver':>11s} {'gap bound':>10s} {'time per decision':>22s}"
     )
     lines = [head, "-" * len(head)]
@@ -221,7 +222,8 @@ def format_table(c: Comparison) -> str:
         else:
             timing = "-"
         lines.append(
-            f"{method:32s} {g['mean']:8.1f} +- {g['std']:5.1f} {e['total_gbit']['mean']:11.1f} "
+            f"{method:{width}s} {g['mean']:8.1f} +- {g['std']:5.1f} "
+            f"{e['total_gbit']['mean']:11.1f} "
             f"{e['final_jain']['mean']:6.3f} {100 * e['gap_to_solver']['mean']:10.1f}% "
             f"{100 * e['gap_to_bound']['mean']:9.1f}% {timing:>22s}"
         )

@@ -173,6 +173,10 @@ def summarize(results: list[tuple[Scenario, Plan, Metrics]]) -> dict:
         "total_gbit_mean": statistics.mean(m.total_gbit for _, _, m in results),
         "final_jain_mean": statistics.mean(m.final_jain for _, _, m in results),
         "collisions": sum(m.collisions for _, _, m in results),
+        # A GU with no bit all episode: the usual way a local policy loses (Jain <= (M-1)/M).
+        "episodes_with_an_unserved_user": sum(
+            min(m.user_throughput_gbit) == 0 for _, _, m in results
+        ),
         "plans_with_violations": sum(bool(m.violations) for _, _, m in results),
         "per_episode_gbit": values,
     }

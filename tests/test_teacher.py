@@ -201,3 +201,17 @@ def test_the_local_rule_is_evaluated_from_the_cli():
         0,
     )
     assert report["fairness_weighted_gbit_mean"] > 0
+
+
+def test_summary_counts_episodes_that_leave_a_user_unserved(tiny):
+    import dataclasses
+
+    from marl.evaluate import play_layouts, summarize
+
+    env = UplinkEnv(tiny, num_envs=2)
+    results = play_layouts(env, LocalGreedyTeacher(env), tiny, [0, 1])
+    assert all(min(m.user_throughput_gbit) > 0 for _, _, m in results)
+    assert summarize(results)["episodes_with_an_unserved_user"] == 0
+    sc, plan, m = results[1]
+    starved = dataclasses.replace(m, user_throughput_gbit=[0.0, *m.user_throughput_gbit[1:]])
+    assert summarize([results[0], (sc, plan, starved)])["episodes_with_an_unserved_user"] == 1
