@@ -59,8 +59,6 @@ class TrainConfig:
     """0 = one-step targets as in eq. (26); > 0 = TD(lambda) targets (PyMARL's q_lambda)"""
     updates_per_collection: int = 1
     """gradient updates after each collection of num_envs episodes"""
-    agent_input_layers: int = 1
-    """FC layers (ReLU between) before each local Q-network's GRU; the paper's is 1"""
     obs_agent_id: bool = False
     """append a one-hot agent id to each observation (SPEC.md: opt-in)"""
     obs_time: bool = False
@@ -107,8 +105,7 @@ class TrainConfig:
             raise ValueError(
                 f"--scheme: unknown value {self.scheme!r}; allowed: {', '.join(SCHEMES)}"
             )
-        positive = ("num_envs", "hidden", "buffer_episodes", "batch_episodes", "eval_episodes")
-        for name in (*positive, "agent_input_layers"):
+        for name in ("num_envs", "hidden", "buffer_episodes", "batch_episodes", "eval_episodes"):
             if getattr(self, name) < 1:
                 raise ValueError(
                     f"--{name.replace('_', '-')}: must be >= 1, got {getattr(self, name)}"

@@ -9,7 +9,6 @@ the same Q-values (tested).
 from __future__ import annotations
 
 import numpy as np
-from torch import nn
 
 from marl.networks import AgentQNetwork
 
@@ -25,8 +24,7 @@ class NumpyAgent:
         def arr(t):
             return t.detach().cpu().numpy().astype(np.float32)
 
-        linears = [m for m in net.modules() if isinstance(m, nn.Linear) and m is not net.fc_out]
-        self.layers_in = [(arr(m.weight).T.copy(), arr(m.bias)) for m in linears]
+        self.w_in, self.b_in = arr(net.fc_in.weight).T.copy(), arr(net.fc_in.bias)
         self.w_ih, self.b_ih = arr(net.gru.weight_ih_l0).T.copy(), arr(net.gru.bias_ih_l0)
         self.w_hh, self.b_hh = arr(net.gru.weight_hh_l0).T.copy(), arr(net.gru.bias_hh_l0)
         self.w_out, self.b_out = arr(net.fc_out.weight).T.copy(), arr(net.fc_out.bias)
@@ -37,9 +35,7 @@ class NumpyAgent:
 
     def step(self, obs: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(Q-values [A], new hidden [H]) for one observation [D] and hidden state [H]."""
-        x = obs
-        for w, b in self.layers_in:  # FC (-> ReLU -> FC ...) -> ReLU
-            x = np.maximum(x @ w + b, 0.0)
+        x = np.maximum(obs @ self.w_in + self.b_in, 0.0)
         gi = x @ self.w_ih + self.b_ih
         gh = h @ self.w_hh + self.b_hh
         size = self.hidden

@@ -192,8 +192,7 @@ class ValueDecompositionLearner:
 
 def build_agents(env, config: TrainConfig) -> nn.ModuleDict:
     """One Q-network per agent type present in the scheme (TC has no GU agents)."""
-    size = {"hidden": config.hidden, "input_layers": config.agent_input_layers}
-    nets = {"uav": AgentQNetwork(env.uav_obs_dim, env.layout.num_uav_actions, **size)}
+    nets = {"uav": AgentQNetwork(env.uav_obs_dim, env.layout.num_uav_actions, config.hidden)}
     if env.num_user_agents:
-        nets["user"] = AgentQNetwork(env.user_obs_dim, env.layout.num_user_actions, **size)
+        nets["user"] = AgentQNetwork(env.user_obs_dim, env.layout.num_user_actions, config.hidden)
     return nn.ModuleDict(nets)

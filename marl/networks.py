@@ -14,15 +14,10 @@ from torch import nn
 class AgentQNetwork(nn.Module):
     """Q^{xi}(o, .): obs [..., obs_dim] -> Q-values [..., num_actions], eq. (20)."""
 
-    def __init__(
-        self, obs_dim: int, num_actions: int, hidden: int = 128, input_layers: int = 1
-    ) -> None:
+    def __init__(self, obs_dim: int, num_actions: int, hidden: int = 128) -> None:
         super().__init__()
         self.obs_dim, self.num_actions, self.hidden = obs_dim, num_actions, hidden
-        layers: list[nn.Module] = [nn.Linear(obs_dim, hidden)]
-        for _ in range(input_layers - 1):
-            layers += [nn.ReLU(), nn.Linear(hidden, hidden)]
-        self.fc_in = nn.Sequential(*layers) if input_layers > 1 else layers[0]
+        self.fc_in = nn.Linear(obs_dim, hidden)
         self.gru = nn.GRU(hidden, hidden, batch_first=True)
         self.fc_out = nn.Linear(hidden, num_actions)
 

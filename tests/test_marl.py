@@ -284,13 +284,12 @@ def test_sigterm_writes_a_checkpoint_before_exiting(tmp_path):
     assert data["counters"]["episodes"] >= 8
 
 
-@pytest.mark.parametrize("input_layers", [1, 2])
-def test_the_numpy_executor_decides_like_the_torch_network(tiny, input_layers):
+def test_the_numpy_executor_decides_like_the_torch_network(tiny):
     from marl.deploy import NumpyAgent
 
     env = UplinkEnv(tiny, num_envs=1)
     torch.manual_seed(1)
-    net = build_agents(env, TrainConfig(hidden=24, agent_input_layers=input_layers))["user"]
+    net = build_agents(env, TrainConfig(hidden=24))["user"]
     agent = NumpyAgent(net)
     out = env.reset(seed=4)
     h_torch, h_np = net.initial_state(1), agent.initial_state()
