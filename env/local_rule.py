@@ -69,8 +69,10 @@ class LocalGreedyRule:
         offset = torch.gather(gu_rel, -2, target.unsqueeze(-1).expand(*target.shape, 2))
         chase = greedy_axis_move(offset[..., 0, 0], offset[..., 0, 1])
         towards_centre = greedy_axis_move(0.5 - own[..., 0], 0.5 - own[..., 1])
+        last_move = last_move.to(obs.device)
         heading = torch.where(last_move < 0, towards_centre, last_move)
-        steps = torch.tensor([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]]) * self.step
+        unit = [[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]]
+        steps = torch.tensor(unit, dtype=obs.dtype, device=obs.device) * self.step
         ahead = own + steps[heading]
         leaving = ((ahead < 0) | (ahead > 1)).any(-1)
         heading = torch.where(leaving, (heading + 3) % 4, heading)
