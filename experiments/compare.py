@@ -27,7 +27,7 @@ import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-from env import Metrics, Plan, Scenario, UplinkEnv, evaluate_plan, load_scenario
+from env import Metrics, Plan, Scenario, evaluate_plan, load_scenario
 from env.cli import ArgumentParser, parse_seeds, run_cli
 from env.scenario import to_dict
 from experiments import figures
@@ -35,10 +35,9 @@ from marl.evaluate import (
     check_compatible,
     decision_latency,
     load_policy,
-    play_layouts,
+    local_rule_plans,
     rollout_plans,
 )
-from marl.teacher import LocalGreedyTeacher
 from solvers.bcd_sca import SolverSettings, solve_scenario
 from solvers.bound import upper_bound_gbit
 from solvers.reference import hover_at_centres_plan, hover_at_start_plan
@@ -131,10 +130,9 @@ def run_comparison(
     # physics and scoring stay the scenario's): its price of partial observation.
     # 1.5 x the side sees the whole square (the diagonal is 1.41 x) and, for the paper, is
     # scenarios/paper_full_sensing.yaml's 3000 m.
-    full_sight = scenario.replace(sense_range=max(scenario.sense_range, 1.5 * scenario.area))
-    for name, sensing in ((TEACHER, scenario), (TEACHER_FULL, full_sight)):
-        env = UplinkEnv(sensing, num_envs=len(seeds), scheme="tapc")
-        for sc, plan, m in play_layouts(env, LocalGreedyTeacher(env), scenario, seeds):
+    full_sight = max(scenario.sense_range, 1.5 * scenario.area)
+    for name, sensing in ((TEACHER, None), (TEACHER_FULL, full_sight)):
+        for sc, plan, m in local_rule_plans(scenario, seeds, sensing):
             record(name, sc.seed, plan, m)
     latency: dict[str, dict[str, float]] = {}
     training: dict[str, dict] = {}

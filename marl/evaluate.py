@@ -29,7 +29,7 @@ from marl.checkpoint import CheckpointError, load_checkpoint
 from marl.config import TrainConfig
 from marl.deploy import NumpyAgent
 from marl.learner import build_agents
-from marl.rollout import Team, make_env, run_episodes
+from marl.rollout import Actor, Team, make_env, run_episodes
 from marl.teacher import LocalGreedyTeacher
 
 
@@ -81,8 +81,18 @@ def rollout_plans(
     return play_layouts(policy.make_env(sensing, len(seeds)), policy.team, scenario, seeds)
 
 
+def local_rule_plans(
+    scenario: Scenario, seeds: Sequence[int], sense_range: float | None = None
+) -> list[tuple[Scenario, Plan, Metrics]]:
+    """The local greedy rule (TAPC) on the layouts of `seeds`, observing with `sense_range`
+    (default: the scenario's); physics and scoring stay the scenario's."""
+    sensing = scenario if sense_range is None else scenario.replace(sense_range=sense_range)
+    env = UplinkEnv(sensing, num_envs=len(seeds), scheme="tapc")
+    return play_layouts(env, LocalGreedyTeacher(env), scenario, seeds)
+
+
 def play_layouts(
-    env: UplinkEnv, team: Team | LocalGreedyTeacher, scenario: Scenario, seeds: Sequence[int]
+    env: UplinkEnv, team: Actor, scenario: Scenario, seeds: Sequence[int]
 ) -> list[tuple[Scenario, Plan, Metrics]]:
     """`team` plays one episode of `env` (built with len(seeds) envs) on each seed's layout;
     each plan is scored against the seed's scenario."""
@@ -205,8 +215,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     seeds = list(range(args.seed, args.seed + args.episodes))
     report: dict = {}
     if args.local_rule:
-        env = UplinkEnv(scenario, num_envs=len(seeds), scheme="tapc")
-        results = play_layouts(env, LocalGreedyTeacher(env), scenario, seeds)
+        results = local_rule_plans(scenario, seeds)
         report.update(summarize(results), checkpoint=None, algo="local_rule", scheme="tapc")
     else:
         policy = load_policy(args.checkpoint)

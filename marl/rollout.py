@@ -8,7 +8,7 @@ on another agent's observation (tested).
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import torch
 from torch import nn
@@ -16,9 +16,6 @@ from torch import nn
 from env import Scenario, UplinkEnv
 from marl.buffer import EpisodeBatch
 from marl.config import TrainConfig
-
-if TYPE_CHECKING:
-    from marl.teacher import LocalGreedyTeacher
 
 # Evaluation layouts come from this seed range, which training's collection seeds never reach.
 EVAL_SEED = 2**62
@@ -68,6 +65,23 @@ def explore(
     return torch.where(chosen, random.view(b, n), greedy)
 
 
+class Actor(Protocol):
+    """What plays episodes: the learned `Team` or a hand-written rule (`marl.teacher`)."""
+
+    kinds: tuple[str, ...]
+
+    def initial_state(self, batch: int, counts: dict[str, int]) -> dict[str, torch.Tensor]: ...
+
+    def act(
+        self,
+        obs: dict[str, torch.Tensor],
+        avail: dict[str, torch.Tensor],
+        hidden: dict[str, torch.Tensor],
+        epsilon: float = 0.0,
+        generator: torch.Generator | None = None,
+    ) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]: ...
+
+
 class Team:
     """The deployed policy: per-type Q-networks acting greedily (eq. (27)) or epsilon-greedily."""
 
@@ -99,7 +113,7 @@ class Team:
 
 def run_episodes(
     env: UplinkEnv,
-    team: Team | LocalGreedyTeacher,
+    team: Actor,
     seed: int,
     epsilon=lambda t: 0.0,
     generator: torch.Generator | None = None,
