@@ -1,12 +1,19 @@
-"""The local greedy rule: each agent's action from its own observation vector alone.
+"""The local greedy rule: each agent's action from its own observations alone.
 
-It reads nothing but one agent's observation (SPEC.md "Observations and state", the leading
-features, so opt-in extras appended behind do not disturb it) and, for a UAV, its last move.
-- UAV: among the visible GUs that no visible other UAV is closer to, head for the one with
-  the lowest average throughput plus a distance term (the Jain index of eq. (8) rewards
-  lifting the worst GU; the distance term keeps it from crossing the map for a small gain).
-  Moves go along the axis of the larger offset. With no such GU, search: repeat the last move
-  (the first towards the area's centre), turning clockwise at the area's edge.
+It reads nothing but one agent's observation vector (SPEC.md "Observations and state", the
+leading features, so opt-in extras appended behind do not disturb it), and a UAV also what it
+remembers of its own past observations (`UavMemory`) and its last move, all of which an agent
+has on board.
+- UAV: among the GUs that no UAV in sight is closer to, head for the one with the lowest
+  average throughput plus a distance term (the Jain index of eq. (8) rewards lifting the
+  worst GU; the distance term keeps it from crossing the map for a small gain). GUs out of
+  sight count too, where the UAV remembers them: at their last-seen position, with the
+  average they would have now had nobody served them since. Early in the episode a UAV
+  explores instead, while the GUs it has never seen outnumber the UAVs it has never met by
+  `EXPLORE_MARGIN`: each UAV it has not met may be serving one of them, any more are likely
+  unserved. Exploring, and searching when it has no GU to serve, means heading for the
+  nearest spot it has not yet sensed (without one: the last move, turning clockwise at the
+  area's edge). Moves go along the axis of the larger offset.
 - GU: request the nearest visible UAV at full power; with no UAV in sight, keep the last
   association (UAV 1 at the start).
 `marl.teacher` plays it as a policy and a demonstrator; `UplinkEnv(obs_advice=True)` appends
@@ -15,15 +22,26 @@ its suggestion to each agent's observation.
 
 from __future__ import annotations
 
+import dataclasses
+
 import torch
 
 from env.scenario import Scenario
 from env.schemes import Scheme
 
 # Weight of (distance / sense range)^2 against the normalized average throughput. On the paper
-# scenario (`python -m marl.evaluate --local-rule --episodes 100 --seed 1000`) 0.2 gave
-# 172.5 Gbit, 0 gave 167.1 and 0.6 gave 166.8.
+# scenario (`python -m marl.evaluate --local-rule --episodes 100 --seed 1000`), with the
+# stateless first version of this rule, 0.2 gave 172.5 Gbit, 0 gave 167.1 and 0.6 gave 166.8.
 DISTANCE_WEIGHT = 0.2
+# Exploration: while unseen GUs - unmet UAVs >= EXPLORE_MARGIN, during the first EXPLORE_SLOTS
+# slots. Chosen on layouts 3000-3299 (`--local-rule --episodes 300 --seed 3000`): margin 2 and
+# 25 slots gave 186.8 Gbit; 15 slots 188.2 but twice the episodes with an unserved GU; 35
+# slots 186.0; 50 slots 185.2; margin 1 explores too much (186.6 at 10 slots, 170.7 at 60).
+# Without exploration, memory alone gave 174.1 (the stateless rule: 172.7).
+EXPLORE_MARGIN = 2
+EXPLORE_SLOTS = 25
+# The map of sensed spots: cells per side (100 m cells on the paper's 2000 m area, one move).
+COVER_CELLS = 20
 
 
 def greedy_axis_move(dx: torch.Tensor, dy: torch.Tensor) -> torch.Tensor:
@@ -31,6 +49,21 @@ def greedy_axis_move(dx: torch.Tensor, dy: torch.Tensor) -> torch.Tensor:
     along_x = torch.where(dx >= 0, 0, 2)
     along_y = torch.where(dy >= 0, 1, 3)
     return torch.where(dx.abs() >= dy.abs(), along_x, along_y)
+
+
+@dataclasses.dataclass
+class UavMemory:
+    """What each UAV remembers of its own observations; batch shape [...] (one row per UAV).
+    Positions are in units of the area."""
+
+    slots: torch.Tensor  # [...] observations seen so far
+    known: torch.Tensor  # [..., M] bool: GU seen at least once
+    position: torch.Tensor  # [..., M, 2] where it was seen
+    average: torch.Tensor  # [..., M] its normalized average throughput at the last sight
+    seen_at: torch.Tensor  # [..., M] the `slots` count at the last sight
+    claimed: torch.Tensor  # [..., M] bool: at the last sight a visible UAV was closer to it
+    met: torch.Tensor  # [..., U-1] bool: other UAV (cyclic slot of the observation) seen once
+    covered: torch.Tensor  # [..., C] bool: map cell within sensing range of a past position
 
 
 class LocalGreedyRule:
@@ -42,44 +75,100 @@ class LocalGreedyRule:
         self.scheme = scheme
         self.u, self.m, self.levels = s.num_uavs, s.num_users, s.power_levels
         self.step = s.step_length / s.area  # one move in the units of the own-xy feature
-        self.to_sense = relative_scale / s.sense_range
+        self.to_area = relative_scale / s.area  # relative features -> area units
+        self.sense = s.sense_range / s.area
+        centres = (torch.arange(COVER_CELLS, dtype=torch.float64) + 0.5) / COVER_CELLS
+        self.cells = torch.cartesian_prod(centres, centres)  # [C, 2]
 
-    def uav_actions(self, obs: torch.Tensor, last_move: torch.Tensor) -> torch.Tensor:
-        """obs [B, U, D] and last moves [B, U] (-1 = none) -> directions [B, U]."""
-        u, m = self.u, self.m
+    def initial_memory(
+        self, shape: tuple[int, ...], device: torch.device | str = "cpu", dtype=torch.float32
+    ) -> UavMemory:
+        """An empty memory for UAVs of batch shape `shape` (e.g. [B, U])."""
+        n, m, c = self.u - 1, self.m, len(self.cells)
+        opts = {"device": device, "dtype": dtype}
+        flags = {"device": device, "dtype": torch.bool}
+        return UavMemory(
+            slots=torch.zeros(shape, **opts),
+            known=torch.zeros(*shape, m, **flags),
+            position=torch.zeros(*shape, m, 2, **opts),
+            average=torch.zeros(*shape, m, **opts),
+            seen_at=torch.zeros(*shape, m, **opts),
+            claimed=torch.zeros(*shape, m, **flags),
+            met=torch.zeros(*shape, n, **flags),
+            covered=torch.zeros(*shape, c, **flags),
+        )
+
+    def uav_actions(
+        self, obs: torch.Tensor, last_move: torch.Tensor, memory: UavMemory
+    ) -> tuple[torch.Tensor, UavMemory]:
+        """obs [..., D], last moves [...] (-1 = none) and the memory of the slots before ->
+        (directions [...], the memory with this observation taken in)."""
+        m, n = self.m, self.u - 1
         own = obs[..., 0:2]
         o = 2
-        uav_vis = obs[..., o : o + u - 1] > 0
-        n = u - 1
+        uav_vis = obs[..., o : o + n] > 0
         uav_rel = torch.stack([obs[..., o + n : o + 2 * n], obs[..., o + 2 * n : o + 3 * n]], -1)
-        o += 3 * (u - 1)
+        o += 3 * n
         gu_vis = obs[..., o : o + m] > 0
         gu_rel = torch.stack([obs[..., o + m : o + 2 * m], obs[..., o + 2 * m : o + 3 * m]], -1)
+        gu_rel, uav_rel = gu_rel * self.to_area, uav_rel * self.to_area
         gu_avg = obs[..., o + 3 * m : o + 4 * m]
         # A GU is left to another UAV when a UAV in sight is strictly closer to it.
-        own_sq = (gu_rel**2).sum(-1)  # [B, U, M]
-        other_sq = ((gu_rel.unsqueeze(-3) - uav_rel.unsqueeze(-2)) ** 2).sum(-1)  # [B,U,U-1,M]
+        own_sq = (gu_rel**2).sum(-1)  # [..., M]
+        other_sq = ((gu_rel.unsqueeze(-3) - uav_rel.unsqueeze(-2)) ** 2).sum(-1)  # [...,U-1,M]
         claimed = (uav_vis.unsqueeze(-1) & (other_sq < own_sq.unsqueeze(-2))).any(-2)
-        candidate = gu_vis & ~claimed
-        # Lowest average first, nearer GUs preferred among similar averages.
-        score = (gu_avg + DISTANCE_WEIGHT * self.to_sense**2 * own_sq).masked_fill(
-            ~candidate, torch.inf
+
+        cells = self.cells.to(obs.device, obs.dtype)
+        cell_sq = ((cells - own.unsqueeze(-2)) ** 2).sum(-1)  # [..., C]
+        slots = memory.slots + 1
+        mem = UavMemory(
+            slots=slots,
+            known=memory.known | gu_vis,
+            position=torch.where(gu_vis.unsqueeze(-1), own.unsqueeze(-2) + gu_rel, memory.position),
+            average=torch.where(gu_vis, gu_avg, memory.average),
+            seen_at=torch.where(gu_vis, slots.unsqueeze(-1), memory.seen_at),
+            claimed=torch.where(gu_vis, claimed, memory.claimed),
+            met=memory.met | uav_vis,
+            covered=memory.covered | (cell_sq <= self.sense**2),
         )
-        target = score.argmin(-1, keepdim=True)
-        offset = torch.gather(gu_rel, -2, target.unsqueeze(-1).expand(*target.shape, 2))
+
+        # Lowest average first, nearer GUs preferred among similar averages; a remembered GU
+        # at the average it would have, unserved since (the average falls as 1/t).
+        remembered = mem.known & ~gu_vis & ~mem.claimed
+        predicted = mem.average * mem.seen_at / mem.slots.unsqueeze(-1)
+        offset = mem.position - own.unsqueeze(-2)
+        score = torch.where(gu_vis, gu_avg, predicted)
+        score = score + DISTANCE_WEIGHT * (offset**2).sum(-1) / self.sense**2
+        candidate = (gu_vis & ~claimed) | remembered
+        target = score.masked_fill(~candidate, torch.inf).argmin(-1, keepdim=True)
+        offset = torch.gather(offset, -2, target.unsqueeze(-1).expand(*target.shape, 2))
         chase = greedy_axis_move(offset[..., 0, 0], offset[..., 0, 1])
+
+        unsensed = ~mem.covered
+        spot = cells[cell_sq.masked_fill(~unsensed, torch.inf).argmin(-1)] - own
+        explore = greedy_axis_move(spot[..., 0], spot[..., 1])
+        search = torch.where(unsensed.any(-1), explore, self.straight_search(own, last_move))
+        unseen = m - mem.known.sum(-1)
+        unmet = n - mem.met.sum(-1)
+        exploring = (unseen - unmet >= EXPLORE_MARGIN) & (mem.slots <= EXPLORE_SLOTS)
+        exploring &= unsensed.any(-1)
+        action = torch.where(exploring, explore, torch.where(candidate.any(-1), chase, search))
+        return action, mem
+
+    def straight_search(self, own: torch.Tensor, last_move: torch.Tensor) -> torch.Tensor:
+        """Repeat the last move (the first towards the area's centre), turning clockwise at
+        the area's edge."""
         towards_centre = greedy_axis_move(0.5 - own[..., 0], 0.5 - own[..., 1])
-        last_move = last_move.to(obs.device)
+        last_move = last_move.to(own.device)
         heading = torch.where(last_move < 0, towards_centre, last_move)
         unit = [[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]]
-        steps = torch.tensor(unit, dtype=obs.dtype, device=obs.device) * self.step
+        steps = torch.tensor(unit, dtype=own.dtype, device=own.device) * self.step
         ahead = own + steps[heading]
         leaving = ((ahead < 0) | (ahead > 1)).any(-1)
-        heading = torch.where(leaving, (heading + 3) % 4, heading)
-        return torch.where(candidate.any(-1), chase, heading)
+        return torch.where(leaving, (heading + 3) % 4, heading)
 
     def user_actions(self, obs: torch.Tensor) -> torch.Tensor:
-        """obs [B, M, D] -> GU actions [B, M] in the scheme's action layout."""
+        """obs [..., D] -> GU actions [...] in the scheme's action layout."""
         u, b = self.u, self.levels
         last = obs[..., 2 : 3 + u].argmax(-1)  # 0 = none, else UAV index + 1
         o = 2 + (u + 1) + 1

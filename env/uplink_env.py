@@ -177,7 +177,7 @@ class UplinkEnv:
         zeros = torch.zeros(b, **opts)
         info = {"eta": zeros, "collisions": zeros.long()}
         t0 = torch.zeros((), **opts)
-        return self._observe(
+        out = self._observe(
             self.uav_xy,
             rel,
             (rel * rel).sum(-1),
@@ -189,6 +189,10 @@ class UplinkEnv:
             zeros,
             info,
         )
+        if self.obs_advice:
+            self._rule_memory = self.local_rule.initial_memory((b, s.num_uavs), **opts)
+            self._advise(out, torch.full((b, s.num_uavs), -1, device=self.device))
+        return out
 
     def _layout_tensor(
         self, given: Any, drawn: torch.Tensor, count: int, name: str
@@ -239,7 +243,22 @@ class UplinkEnv:
             self._rec_assoc[self._t - 1] = self.last_association
             self._rec_power[self._t - 1] = self.last_power
         out.done = torch.full((self.num_envs,), self._t >= s.horizon, device=self.device)
+        if self.obs_advice:
+            self._advise(out, uav_actions)
         return out
+
+    def _advise(self, out: EnvStep, last_move: torch.Tensor) -> None:
+        """Append the local rule's suggestion to each agent's observation (`obs_advice`).
+        Outside the compilable slot: the rule keeps each UAV's memory across slots."""
+        advice, self._rule_memory = self.local_rule.uav_actions(
+            out.uav_obs, last_move, self._rule_memory
+        )
+        moves = self.layout.num_uav_actions
+        out.uav_obs = torch.cat([out.uav_obs, F.one_hot(advice, moves).to(self.dtype)], -1)
+        if self.num_user_agents:
+            advice = self.local_rule.user_actions(out.user_obs)
+            actions = self.layout.num_user_actions
+            out.user_obs = torch.cat([out.user_obs, F.one_hot(advice, actions).to(self.dtype)], -1)
 
     def _slot(
         self,
@@ -345,10 +364,6 @@ class UplinkEnv:
             else:
                 uav_parts.append(F.one_hot(last_move, moves).to(self.dtype))
         uav_obs = torch.cat(uav_parts, -1)
-        if self.obs_advice:
-            previous = last_move if last_move is not None else uav_xy.new_full((b, u), -1).long()
-            advice = self.local_rule.uav_actions(uav_obs, previous)
-            uav_obs = torch.cat([uav_obs, F.one_hot(advice, moves).to(self.dtype)], -1)
 
         one_hot = F.one_hot(last_association, u + 1).to(self.dtype)
         if self.num_user_agents:
@@ -365,10 +380,6 @@ class UplinkEnv:
             if time_feature is not None:
                 user_parts.append(time_feature.unsqueeze(1).expand(b, m, 1))
             user_obs = torch.cat(user_parts, -1)
-            if self.obs_advice:
-                advice = self.local_rule.user_actions(user_obs)
-                actions = self.layout.num_user_actions
-                user_obs = torch.cat([user_obs, F.one_hot(advice, actions).to(self.dtype)], -1)
         else:
             user_obs = self._no_user_obs
 

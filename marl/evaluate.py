@@ -137,12 +137,13 @@ def decision_latency(policy: Policy, scenario: Scenario, repeats: int = 300) -> 
     obs_np = {kind: obs[kind].numpy() for kind, _ in agents}
 
     def advise(kind: str, i: int):
-        """The advice feature's cost: the rule on the agent's own observation."""
+        """The advice feature's cost: the rule on the agent's own observation and memory."""
         x = obs[kind][i : i + 1]
         if rule is None:
             return lambda: None
         if kind == "uav":
-            return lambda: rule.uav_actions(x, torch.full((1,), -1))
+            last, memory = torch.full((1,), -1), rule.initial_memory((1,))
+            return lambda: rule.uav_actions(x, last, memory)
         return lambda: rule.user_actions(x)
 
     def torch_step(kind: str, i: int):

@@ -8,7 +8,7 @@ on another agent's observation (tested).
 
 from __future__ import annotations
 
-from typing import Protocol
+from typing import Any, Protocol
 
 import torch
 from torch import nn
@@ -70,16 +70,18 @@ class Actor(Protocol):
 
     kinds: tuple[str, ...]
 
-    def initial_state(self, batch: int, counts: dict[str, int]) -> dict[str, torch.Tensor]: ...
+    def initial_state(self, batch: int, counts: dict[str, int]) -> dict[str, Any]:
+        """Whatever the actor carries from slot to slot (GRU states, a rule's memory)."""
+        ...
 
     def act(
         self,
         obs: dict[str, torch.Tensor],
         avail: dict[str, torch.Tensor],
-        hidden: dict[str, torch.Tensor],
+        hidden: dict[str, Any],
         epsilon: float = 0.0,
         generator: torch.Generator | None = None,
-    ) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]: ...
+    ) -> tuple[dict[str, torch.Tensor], dict[str, Any]]: ...
 
 
 class Team:

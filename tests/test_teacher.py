@@ -27,21 +27,49 @@ def first_actions(scenario: Scenario, uav_start, user_xy):
     return actions["uav"][0].tolist(), actions["user"][0].tolist()
 
 
-def test_teacher_chases_a_visible_user_and_searches_towards_the_centre_otherwise():
+def test_teacher_chases_a_visible_user_and_searches_until_it_finds_one():
     sc = Scenario(num_uavs=1, num_users=1, **WIDE)
     top = sc.power_levels - 1  # UAV 1 at full power: index 1 * b + (b - 1)
     assert first_actions(sc, [[300, 100]], [[600, 100]]) == ([0], [sc.power_levels + top])
-    # Out of sight: the UAV heads for the centre (+y is the larger offset); the GU, seeing no
-    # UAV, keeps its last association (none yet: UAV 1).
-    assert first_actions(sc, [[300, 100]], [[1900, 1900]]) == ([1], [sc.power_levels + top])
+    # Out of sight the GU keeps its last association (none yet: UAV 1), and the UAV searches
+    # the spots it has not sensed until it finds it.
+    far = Scenario(num_uavs=1, num_users=1, **{**WIDE, "horizon": 40})
+    env = UplinkEnv(far, num_envs=1)
+    run_episodes(
+        env, LocalGreedyTeacher(env), seed=0, uav_start=[[300, 100]], user_xy=[[1900, 1900]]
+    )
+    assert env.cumulative[0, 0] > 0
 
 
 def test_teacher_leaves_a_user_to_a_closer_uav_in_sight():
     sc = Scenario(num_uavs=2, num_users=1, **WIDE)
     uav, user = first_actions(sc, [[500, 300], [900, 300]], [[800, 300]])
-    # UAV 1 would chase +x but UAV 2 is closer to the GU: UAV 1 searches (+y, to the centre).
-    assert uav == [1, 2]
+    # UAV 1 would chase +x but UAV 2 is closer to the GU: UAV 1 searches elsewhere.
+    assert uav[0] != 0 and uav[1] == 2
     assert user[0] // sc.power_levels == 2
+
+
+def test_the_rule_remembers_what_a_uav_saw(paper):
+    env = UplinkEnv(paper, num_envs=1)
+    rule = env.local_rule
+    out = env.reset(uav_start=[[1000, 1000]] * 4, user_xy=[[1200, 1000]] + [[100, 100]] * 4)
+    memory = rule.initial_memory((1, 4))
+    _, memory = rule.uav_actions(out.uav_obs, torch.full((1, 4), -1), memory)
+    assert memory.known[0, :, 0].all() and not memory.known[0, :, 1:].any()
+    assert torch.allclose(memory.position[0, :, 0], torch.tensor([0.6, 0.5]).expand(4, 2))
+    # Every UAV sees the others at the same spot (not strictly closer): nobody defers.
+    assert memory.met.all() and not memory.claimed.any()
+    assert memory.slots.eq(1).all() and memory.seen_at[0, :, 0].eq(1).all()
+
+
+def test_teacher_explores_early_and_serves_users_it_could_not_see_at_the_start():
+    # A UAV that settled over GU 1 would never see GUs 2 and 3 (800 m away and more); with
+    # two unseen GUs and no other UAV, it explores first, then shares its time among all.
+    sc = Scenario(num_uavs=1, num_users=3, **{**WIDE, "horizon": 60})
+    env = UplinkEnv(sc, num_envs=1)
+    users = [[400, 300], [300, 1100], [300, 1550]]
+    run_episodes(env, LocalGreedyTeacher(env), seed=0, uav_start=[[300, 300]], user_xy=users)
+    assert (env.cumulative > 0).all()
 
 
 def test_teacher_lifts_the_worst_served_user():
