@@ -31,13 +31,14 @@ from env.schemes import Scheme
 
 # Weight of (distance / sense range)^2 against the normalized average throughput. On the paper
 # scenario (`python -m marl.evaluate --local-rule --episodes 100 --seed 1000`), with the
-# stateless first version of this rule, 0.2 gave 172.5 Gbit, 0 gave 167.1 and 0.6 gave 166.8.
+# stateless first version of this rule, 0.2 gave 172.5 Gbit, 0 gave 167.1 and 0.6 gave 166.8;
+# with memory, on layouts 3000-3299 (below), 0.1 gave 188.4 against 0.2's 186.8.
 DISTANCE_WEIGHT = 0.2
 # Exploration: while unseen GUs - unmet UAVs >= EXPLORE_MARGIN, during the first EXPLORE_SLOTS
 # slots. Chosen on layouts 3000-3299 (`--local-rule --episodes 300 --seed 3000`): margin 2 and
-# 25 slots gave 186.8 Gbit; 15 slots 188.2 but twice the episodes with an unserved GU; 35
-# slots 186.0; 50 slots 185.2; margin 1 explores too much (186.6 at 10 slots, 170.7 at 60).
-# Without exploration, memory alone gave 174.1 (the stateless rule: 172.7).
+# 25 slots gave 186.8 Gbit (27 episodes with a GU unserved); 15 slots 189.0 but 43 unserved;
+# 35 slots 185.2; 50 slots 184.0; no exploration 182.3 (80 unserved); margin 1 183.1, margin
+# 3 182.6. The stateless rule (no memory, straight-line search) gave 172.7.
 EXPLORE_MARGIN = 2
 EXPLORE_SLOTS = 25
 # The map of sensed spots: cells per side (100 m cells on the paper's 2000 m area, one move).

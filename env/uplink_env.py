@@ -54,10 +54,11 @@ class UplinkEnv:
     training (Section 6.1); pass `uav_start`/`user_xy` to `reset` to fix layouts per episode.
     Extra observation features (`obs_agent_id`, `obs_time`, `obs_last_action`: a UAV's last
     move, one-hot, as PyMARL's agents see by default; `obs_advice`: the action the local
-    greedy rule of `env.local_rule` suggests from the same observation, one-hot, for
-    residual learning on top of it) are opt-in departures, and so is
-    `obs_relative_scale="sense"`: relative positions divided by the sensing range (in [-1, 1])
-    instead of SPEC.md's area (in [-0.25, 0.25] at the paper's 500 m of 2000 m).
+    greedy rule of `env.local_rule` suggests from the agent's own observations, one-hot, for
+    residual learning on top of it; the env keeps each UAV's memory for the rule) are opt-in
+    departures, and so is `obs_relative_scale="sense"`: relative positions divided by the
+    sensing range (in [-1, 1]) instead of SPEC.md's area (in [-0.25, 0.25] at the paper's 500 m
+    of 2000 m).
     `compile=True` runs each slot through `torch.compile` (same numbers, faster at large B).
 
     Observation vectors are laid out feature-major: e.g. a UAV sees its own xy, then the

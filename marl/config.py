@@ -68,7 +68,8 @@ class TrainConfig:
     (a GU's observation holds its last association and power already)"""
     obs_advice: bool = False
     """append the action the local greedy rule (env.local_rule) suggests from the agent's own
-    observation, one-hot: residual learning on top of a hand-written rule"""
+    observations (a UAV's memory of them included), one-hot: residual learning on top of a
+    hand-written rule"""
     obs_relative_scale: str = "area"
     """divide relative positions in observations by the area (SPEC.md) or by the sense range"""
 

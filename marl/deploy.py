@@ -3,13 +3,21 @@
 On board a UAV or a GU only eq. (27) runs: FC -> GRU step -> FC -> argmax on the agent's
 own observation and hidden state. PyTorch's per-call overhead dominates at batch 1, so the
 latency the comparison reports is measured on both this executor and on torch; both compute
-the same Q-values (tested).
+the same Q-values (tested). An advised agent (`obs_advice`) also runs the local rule on
+board: `NumpyRule` is that rule in numpy, for the same reason.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from env.local_rule import (
+    DISTANCE_WEIGHT,
+    EXPLORE_MARGIN,
+    EXPLORE_SLOTS,
+    LocalGreedyRule,
+)
+from env.schemes import Scheme
 from marl.networks import AgentQNetwork
 
 
@@ -49,3 +57,110 @@ class NumpyAgent:
         """The greedy action of eq. (27) and the new hidden state."""
         q, h = self.step(obs, h)
         return int(q.argmax()), h
+
+
+def _axis_move(dx: float, dy: float) -> int:
+    """`env.local_rule.greedy_axis_move` for one offset."""
+    if abs(dx) >= abs(dy):
+        return 0 if dx >= 0 else 2
+    return 1 if dy >= 0 else 3
+
+
+class NumpyRule:
+    """The local greedy rule (`env.local_rule`) for one agent in plain numpy: what an advised
+    agent runs on board beside its network (the same actions, tested)."""
+
+    def __init__(self, rule: LocalGreedyRule) -> None:
+        self.u, self.m, self.levels, self.scheme = rule.u, rule.m, rule.levels, rule.scheme
+        self.step, self.to_area, self.sense = rule.step, rule.to_area, rule.sense
+        self.cells = rule.cells.numpy().astype(np.float32)
+
+    def initial_memory(self) -> dict[str, np.ndarray]:
+        """`UavMemory` of one UAV, as arrays."""
+        m, f = self.m, np.float32
+        return {
+            "slots": np.zeros((), f),
+            "known": np.zeros(m, bool),
+            "position": np.zeros((m, 2), f),
+            "average": np.zeros(m, f),
+            "seen_at": np.zeros(m, f),
+            "claimed": np.zeros(m, bool),
+            "met": np.zeros(self.u - 1, bool),
+            "covered": np.zeros(len(self.cells), bool),
+        }
+
+    def uav_action(
+        self, obs: np.ndarray, last_move: int, memory: dict[str, np.ndarray]
+    ) -> tuple[int, dict[str, np.ndarray]]:
+        """One UAV's direction and its updated memory (`LocalGreedyRule.uav_actions`)."""
+        m, n = self.m, self.u - 1
+        own = obs[0:2]
+        o = 2
+        uav_vis = obs[o : o + n] > 0
+        uav_rel = np.stack([obs[o + n : o + 2 * n], obs[o + 2 * n : o + 3 * n]], -1)
+        o += 3 * n
+        gu_vis = obs[o : o + m] > 0
+        gu_rel = np.stack([obs[o + m : o + 2 * m], obs[o + 2 * m : o + 3 * m]], -1)
+        gu_rel, uav_rel = gu_rel * np.float32(self.to_area), uav_rel * np.float32(self.to_area)
+        gu_avg = obs[o + 3 * m : o + 4 * m]
+        own_sq = (gu_rel**2).sum(-1)
+        other_sq = ((gu_rel[None] - uav_rel[:, None]) ** 2).sum(-1)  # [U-1, M]
+        claimed = (uav_vis[:, None] & (other_sq < own_sq[None])).any(0)
+        cell_sq = ((self.cells - own) ** 2).sum(-1)
+        slots = memory["slots"] + np.float32(1)
+        mem = {
+            "slots": slots,
+            "known": memory["known"] | gu_vis,
+            "position": np.where(gu_vis[:, None], own + gu_rel, memory["position"]),
+            "average": np.where(gu_vis, gu_avg, memory["average"]),
+            "seen_at": np.where(gu_vis, slots, memory["seen_at"]),
+            "claimed": np.where(gu_vis, claimed, memory["claimed"]),
+            "met": memory["met"] | uav_vis,
+            "covered": memory["covered"] | (cell_sq <= np.float32(self.sense**2)),
+        }
+        remembered = mem["known"] & ~gu_vis & ~mem["claimed"]
+        predicted = mem["average"] * mem["seen_at"] / slots
+        offset = mem["position"] - own
+        score = np.where(gu_vis, gu_avg, predicted)
+        score = score + np.float32(DISTANCE_WEIGHT) * (offset**2).sum(-1) / np.float32(
+            self.sense**2
+        )
+        candidate = (gu_vis & ~claimed) | remembered
+        unsensed = ~mem["covered"]
+        unseen = m - int(mem["known"].sum())
+        unmet = n - int(mem["met"].sum())
+        if unsensed.any():
+            spot = self.cells[np.where(unsensed, cell_sq, np.inf).argmin()] - own
+            explore = _axis_move(float(spot[0]), float(spot[1]))
+            if unseen - unmet >= EXPLORE_MARGIN and slots <= EXPLORE_SLOTS:
+                return explore, mem
+        if candidate.any():
+            target = int(np.where(candidate, score, np.inf).argmin())
+            return _axis_move(float(offset[target, 0]), float(offset[target, 1])), mem
+        if unsensed.any():
+            return explore, mem
+        heading = last_move
+        if heading < 0:
+            heading = _axis_move(0.5 - float(own[0]), 0.5 - float(own[1]))
+        unit = ((1.0, 0.0), (0.0, 1.0), (-1.0, 0.0), (0.0, -1.0))
+        ahead = own + np.float32(self.step) * np.array(unit[heading], np.float32)
+        if ((ahead < 0) | (ahead > 1)).any():
+            heading = (heading + 3) % 4
+        return heading, mem
+
+    def user_action(self, obs: np.ndarray) -> int:
+        """One GU's action (`LocalGreedyRule.user_actions`)."""
+        u, b = self.u, self.levels
+        last = int(obs[2 : 3 + u].argmax())
+        o = 2 + (u + 1) + 1
+        vis = obs[o : o + u] > 0
+        if vis.any():
+            sq = obs[o + u : o + 2 * u] ** 2 + obs[o + 2 * u : o + 3 * u] ** 2
+            association = int(np.where(vis, sq, np.inf).argmin()) + 1
+        else:
+            association = last if last > 0 else 1
+        if self.scheme is Scheme.TAPC:
+            return association * b + (b - 1)
+        if self.scheme is Scheme.TPC:
+            return b - 1
+        return association

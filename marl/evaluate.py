@@ -27,7 +27,7 @@ from env.cli import ArgumentParser, run_cli
 from env.scenario import from_dict
 from marl.checkpoint import CheckpointError, load_checkpoint
 from marl.config import TrainConfig
-from marl.deploy import NumpyAgent
+from marl.deploy import NumpyAgent, NumpyRule
 from marl.learner import build_agents
 from marl.rollout import Actor, Team, make_env, run_episodes
 from marl.teacher import LocalGreedyTeacher
@@ -127,7 +127,8 @@ def decision_latency(policy: Policy, scenario: Scenario, repeats: int = 300) -> 
     """Median microseconds of one agent's decision (batch 1, one CPU thread) and of a whole
     team's slot (every agent's decision, one after another), for the torch networks and for
     the numpy executor a deployed agent would run (`marl.deploy`). A policy trained with
-    `obs_advice` also runs the local greedy rule (torch) on board: its time is included."""
+    `obs_advice` also runs the local greedy rule on board (torch, or `marl.deploy.NumpyRule`
+    beside the numpy executor): its time is included."""
     env = policy.make_env(scenario, 1)
     rule = env.local_rule if policy.config.obs_advice else None
     out = env.reset(seed=0)
@@ -136,7 +137,7 @@ def decision_latency(policy: Policy, scenario: Scenario, repeats: int = 300) -> 
     deployed = {kind: NumpyAgent(net) for kind, net in agents}
     obs_np = {kind: obs[kind].numpy() for kind, _ in agents}
 
-    def advise(kind: str, i: int):
+    def torch_advice(kind: str, i: int):
         """The advice feature's cost: the rule on the agent's own observation and memory."""
         x = obs[kind][i : i + 1]
         if rule is None:
@@ -146,15 +147,25 @@ def decision_latency(policy: Policy, scenario: Scenario, repeats: int = 300) -> 
             return lambda: rule.uav_actions(x, last, memory)
         return lambda: rule.user_actions(x)
 
+    def numpy_advice(kind: str, i: int):
+        x = obs_np[kind][i]
+        if rule is None:
+            return lambda: None
+        on_board = NumpyRule(rule)
+        if kind == "uav":
+            memory = on_board.initial_memory()
+            return lambda: on_board.uav_action(x, -1, memory)
+        return lambda: on_board.user_action(x)
+
     def torch_step(kind: str, i: int):
-        net, advice = policy.team.agents[kind], advise(kind, i)
+        net, advice = policy.team.agents[kind], torch_advice(kind, i)
         return lambda: (
             advice(),
             net.step(obs[kind][i : i + 1], net.initial_state(1))[0].argmax(-1),
         )
 
     def numpy_step(kind: str, i: int):
-        agent, advice = deployed[kind], advise(kind, i)
+        agent, advice = deployed[kind], numpy_advice(kind, i)
         return lambda: (advice(), agent.act(obs_np[kind][i], agent.initial_state()))
 
     threads = torch.get_num_threads()

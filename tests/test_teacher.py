@@ -243,3 +243,27 @@ def test_summary_counts_episodes_that_leave_a_user_unserved(tiny):
     sc, plan, m = results[1]
     starved = dataclasses.replace(m, user_throughput_gbit=[0.0, *m.user_throughput_gbit[1:]])
     assert summarize([results[0], (sc, plan, starved)])["episodes_with_an_unserved_user"] == 1
+
+
+@pytest.mark.parametrize("scheme", ["tapc", "tpc", "fdma_tac"])
+def test_the_numpy_rule_on_board_acts_like_the_torch_rule(paper, scheme):
+    from marl.deploy import NumpyRule
+
+    env = UplinkEnv(paper, num_envs=3, scheme=scheme)
+    teacher = LocalGreedyTeacher(env)
+    # Exploring play (epsilon) visits more of what the rule can meet than its own play.
+    batch = run_episodes(env, teacher, seed=7, epsilon=lambda t: 0.3)
+    labels = teacher.label(batch)
+    on_board = NumpyRule(env.local_rule)
+    obs = {k: v.numpy() for k, v in batch.obs.items()}
+    played = batch.actions["uav"].numpy()
+    for b in range(3):
+        for i in range(paper.num_uavs):
+            memory, last = on_board.initial_memory(), -1
+            for t in range(paper.horizon):
+                action, memory = on_board.uav_action(obs["uav"][b, t, i], last, memory)
+                assert action == labels["uav"][b, t, i]
+                last = int(played[b, t, i])
+        for j in range(paper.num_users):
+            users = [on_board.user_action(obs["user"][b, t, j]) for t in range(paper.horizon)]
+            assert users == labels["user"][b, :, j].tolist()
