@@ -33,7 +33,8 @@ FIGURES = {
     ],
     "3b": [("hc_qmix", "tapc"), ("hc_qmix", "tpc"), ("hc_qmix", "tc"), ("hc_qmix", "fdma_tac")],
 }
-# The settings of the shipped HC-QMIX policy (checkpoints/README.md), used for every method.
+# The settings of the paper-method HC-QMIX policies (checkpoints/README.md: `_no_advice` and the
+# other schemes), used for every method: the curves compare the algorithms, without advice.
 TRAIN_OPTIONS = [
     "--num-envs", "8", "--hidden", "64", "--td-lambda", "0.6", "--obs-time",
     "--updates-per-collection", "4", "--threads", "1",
