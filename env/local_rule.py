@@ -41,6 +41,8 @@ DISTANCE_WEIGHT = 0.2
 # 3 182.6. The stateless rule (no memory, straight-line search) gave 172.7.
 EXPLORE_MARGIN = 2
 EXPLORE_SLOTS = 25
+# How far clear of another UAV's reachable spots a move must land, in units of l_min.
+COLLISION_MARGIN = 2.0
 # The map of sensed spots: cells per side (100 m cells on the paper's 2000 m area, one move).
 COVER_CELLS = 20
 
@@ -78,6 +80,7 @@ class LocalGreedyRule:
         self.step = s.step_length / s.area  # one move in the units of the own-xy feature
         self.to_area = relative_scale / s.area  # relative features -> area units
         self.sense = s.sense_range / s.area
+        self.too_close = COLLISION_MARGIN * s.min_distance / s.area
         centres = (torch.arange(COVER_CELLS, dtype=torch.float64) + 0.5) / COVER_CELLS
         self.cells = torch.cartesian_prod(centres, centres)  # [C, 2]
 
@@ -154,7 +157,32 @@ class LocalGreedyRule:
         exploring = (unseen - unmet >= EXPLORE_MARGIN) & (mem.slots <= EXPLORE_SLOTS)
         exploring &= unsensed.any(-1)
         action = torch.where(exploring, explore, torch.where(candidate.any(-1), chase, search))
-        return action, mem
+        return self.avoid_collisions(own, uav_rel, uav_vis, action), mem
+
+    def avoid_collisions(
+        self,
+        own: torch.Tensor,
+        uav_rel: torch.Tensor,
+        uav_vis: torch.Tensor,
+        action: torch.Tensor,
+    ) -> torch.Tensor:
+        """Turn `action` clockwise to the first move that lands clear (by `COLLISION_MARGIN` x
+        l_min) of every spot a visible UAV can reach in the slot (a move or staying put); with
+        none clear, keep it. Moves from unaligned starts rarely land that close, but two UAVs
+        serving neighbouring GUs did (the collisions of eq. (1)'s l_min)."""
+        unit = [[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0], [0.0, 0.0]]
+        steps = torch.tensor(unit, dtype=own.dtype, device=own.device) * self.step
+        mine = (own.unsqueeze(-2) + steps[:4]).clamp(0.0, 1.0)  # [..., 4, 2]
+        others = (own.unsqueeze(-2) + uav_rel).unsqueeze(-2)  # [..., U-1, 1, 2]
+        reach = (others + steps).clamp(0.0, 1.0)  # [..., U-1, 5, 2]
+        gap_sq = ((mine[..., :, None, None, :] - reach.unsqueeze(-4)) ** 2).sum(-1)
+        unsafe = (gap_sq < self.too_close**2) & uav_vis[..., None, :, None]  # [..., 4, U-1, 5]
+        unsafe = unsafe.flatten(-2).any(-1)  # [..., 4]
+        turns = torch.arange(4, device=own.device)
+        order = (action.unsqueeze(-1) + turns) % 4
+        clear = ~torch.gather(unsafe, -1, order)
+        first = clear.to(torch.uint8).argmax(-1, keepdim=True)  # 0 (keep) when none is clear
+        return torch.gather(order, -1, first).squeeze(-1)
 
     def straight_search(self, own: torch.Tensor, last_move: torch.Tensor) -> torch.Tensor:
         """Repeat the last move (the first towards the area's centre), turning clockwise at
