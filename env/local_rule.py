@@ -166,10 +166,10 @@ class LocalGreedyRule:
         uav_vis: torch.Tensor,
         action: torch.Tensor,
     ) -> torch.Tensor:
-        """Turn `action` clockwise to the first move that lands clear (by `COLLISION_MARGIN` x
-        l_min) of every spot a visible UAV can reach in the slot (a move or staying put); with
-        none clear, keep it. Moves from unaligned starts rarely land that close, but two UAVs
-        serving neighbouring GUs did (the collisions of eq. (1)'s l_min)."""
+        """Turn `action` anticlockwise, a quarter at a time, to the first move that lands clear
+        (by `COLLISION_MARGIN` x l_min) of every spot a visible UAV can reach in the slot (a
+        move or staying put); with none clear, keep it. Moves from unaligned starts rarely
+        land that close, but two UAVs serving neighbouring GUs did (on layout 5041)."""
         unit = [[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0], [0.0, 0.0]]
         steps = torch.tensor(unit, dtype=own.dtype, device=own.device) * self.step
         mine = (own.unsqueeze(-2) + steps[:4]).clamp(0.0, 1.0)  # [..., 4, 2]

@@ -73,6 +73,9 @@ class NumpyRule:
     def __init__(self, rule: LocalGreedyRule) -> None:
         self.u, self.m, self.levels, self.scheme = rule.u, rule.m, rule.levels, rule.scheme
         self.step, self.to_area, self.sense = rule.step, rule.to_area, rule.sense
+        self.too_close = rule.too_close
+        unit = ((1.0, 0.0), (0.0, 1.0), (-1.0, 0.0), (0.0, -1.0), (0.0, 0.0))
+        self.steps = np.array(unit, np.float32) * np.float32(self.step)
         self.cells = rule.cells.numpy().astype(np.float32)
 
     def initial_memory(self) -> dict[str, np.ndarray]:
@@ -132,21 +135,35 @@ class NumpyRule:
         if unsensed.any():
             spot = self.cells[np.where(unsensed, cell_sq, np.inf).argmin()] - own
             explore = _axis_move(float(spot[0]), float(spot[1]))
-            if unseen - unmet >= EXPLORE_MARGIN and slots <= EXPLORE_SLOTS:
-                return explore, mem
-        if candidate.any():
+        if unsensed.any() and unseen - unmet >= EXPLORE_MARGIN and slots <= EXPLORE_SLOTS:
+            action = explore
+        elif candidate.any():
             target = int(np.where(candidate, score, np.inf).argmin())
-            return _axis_move(float(offset[target, 0]), float(offset[target, 1])), mem
-        if unsensed.any():
-            return explore, mem
-        heading = last_move
-        if heading < 0:
-            heading = _axis_move(0.5 - float(own[0]), 0.5 - float(own[1]))
-        unit = ((1.0, 0.0), (0.0, 1.0), (-1.0, 0.0), (0.0, -1.0))
-        ahead = own + np.float32(self.step) * np.array(unit[heading], np.float32)
-        if ((ahead < 0) | (ahead > 1)).any():
-            heading = (heading + 3) % 4
-        return heading, mem
+            action = _axis_move(float(offset[target, 0]), float(offset[target, 1]))
+        elif unsensed.any():
+            action = explore
+        else:
+            action = last_move
+            if action < 0:
+                action = _axis_move(0.5 - float(own[0]), 0.5 - float(own[1]))
+            ahead = own + self.steps[action]
+            if ((ahead < 0) | (ahead > 1)).any():
+                action = (action + 3) % 4
+        return self.avoid_collisions(own, uav_rel, uav_vis, action), mem
+
+    def avoid_collisions(
+        self, own: np.ndarray, uav_rel: np.ndarray, uav_vis: np.ndarray, action: int
+    ) -> int:
+        """`LocalGreedyRule.avoid_collisions` for one UAV."""
+        if not uav_vis.any():
+            return action
+        reach = np.clip((own + uav_rel[uav_vis])[:, None] + self.steps, 0.0, 1.0).reshape(-1, 2)
+        for turn in range(4):
+            move = (action + turn) % 4
+            mine = np.clip(own + self.steps[move], 0.0, 1.0)
+            if not (((reach - mine) ** 2).sum(-1) < np.float32(self.too_close**2)).any():
+                return move
+        return action
 
     def user_action(self, obs: np.ndarray) -> int:
         """One GU's action (`LocalGreedyRule.user_actions`)."""

@@ -267,3 +267,24 @@ def test_the_numpy_rule_on_board_acts_like_the_torch_rule(paper, scheme):
         for j in range(paper.num_users):
             users = [on_board.user_action(obs["user"][b, t, j]) for t in range(paper.horizon)]
             assert users == labels["user"][b, :, j].tolist()
+
+
+def test_the_rule_turns_away_from_a_spot_another_uav_can_reach(paper):
+    rule = UplinkEnv(paper).local_rule
+    step = rule.step
+    own = torch.tensor([[0.3, 0.5]])
+    other = torch.tensor([[[step, step]]])  # one move right and one up
+    seen = torch.tensor([[True]])
+    # +x lands where the other lands moving -y, +y where it lands moving -x: turn to -x.
+    assert rule.avoid_collisions(own, other, seen, torch.tensor([0])).tolist() == [2]
+    assert rule.avoid_collisions(own, other, seen, torch.tensor([3])).tolist() == [3]
+    assert rule.avoid_collisions(own, other, ~seen, torch.tensor([0])).tolist() == [0]
+
+
+def test_the_rule_keeps_clear_where_two_uavs_once_collided(paper):
+    from marl.evaluate import local_rule_plans
+
+    # On this layout two UAVs serving neighbouring GUs landed 3 m apart before the rule
+    # looked at where the UAVs in sight can go.
+    ((_, _, metrics),) = local_rule_plans(paper, [5041])
+    assert metrics.collisions == 0 and metrics.violations == []
