@@ -32,13 +32,13 @@ from env.schemes import Scheme
 # Weight of (distance / sense range)^2 against the normalized average throughput. On the paper
 # scenario (`python -m marl.evaluate --local-rule --episodes 100 --seed 1000`), with the
 # stateless first version of this rule, 0.2 gave 172.5 Gbit, 0 gave 167.1 and 0.6 gave 166.8;
-# with memory, on layouts 3000-3299 (below), 0.1 gave 188.4 against 0.2's 186.8.
+# with memory, on layouts 3000-3299 (below), 0.1 gave 188.9 against 0.2's 187.2.
 DISTANCE_WEIGHT = 0.2
 # Exploration: while unseen GUs - unmet UAVs >= EXPLORE_MARGIN, during the first EXPLORE_SLOTS
 # slots. Chosen on layouts 3000-3299 (`--local-rule --episodes 300 --seed 3000`): margin 2 and
-# 25 slots gave 186.8 Gbit (27 episodes with a GU unserved); 15 slots 189.0 but 43 unserved;
-# 35 slots 185.2; 50 slots 184.0; no exploration 182.3 (80 unserved); margin 1 183.1, margin
-# 3 182.6. The stateless rule (no memory, straight-line search) gave 172.7.
+# 25 slots gave 187.2 Gbit (27 episodes with a GU unserved); 15 slots 189.4 but 43 unserved;
+# 35 slots 185.4; 50 slots 183.8; no exploration 182.8 (79 unserved); margin 1 182.8,
+# margin 3 182.9. The stateless rule (no memory, straight-line search) gave 172.7.
 EXPLORE_MARGIN = 2
 EXPLORE_SLOTS = 25
 # How far clear of another UAV's reachable spots a move must land, in units of l_min.
