@@ -26,6 +26,7 @@ import dataclasses
 
 import torch
 
+from env.physics import DIRECTIONS
 from env.scenario import Scenario
 from env.schemes import Scheme
 
@@ -170,8 +171,7 @@ class LocalGreedyRule:
         (by `COLLISION_MARGIN` x l_min) of every spot a visible UAV can reach in the slot (a
         move or staying put); with none clear, keep it. Moves from unaligned starts rarely
         land that close, but two UAVs serving neighbouring GUs did (on layout 5041)."""
-        unit = [[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0], [0.0, 0.0]]
-        steps = torch.tensor(unit, dtype=own.dtype, device=own.device) * self.step
+        steps = self.moves(own)  # the four moves and staying put
         mine = (own.unsqueeze(-2) + steps[:4]).clamp(0.0, 1.0)  # [..., 4, 2]
         others = (own.unsqueeze(-2) + uav_rel).unsqueeze(-2)  # [..., U-1, 1, 2]
         reach = (others + steps).clamp(0.0, 1.0)  # [..., U-1, 5, 2]
@@ -184,15 +184,17 @@ class LocalGreedyRule:
         first = clear.to(torch.uint8).argmax(-1, keepdim=True)  # 0 (keep) when none is clear
         return torch.gather(order, -1, first).squeeze(-1)
 
+    def moves(self, like: torch.Tensor) -> torch.Tensor:
+        """`physics.DIRECTIONS` (0 +x, 1 +y, 2 -x, 3 -y, 4 staying put) in area units, [5, 2]."""
+        return torch.tensor(DIRECTIONS, dtype=like.dtype, device=like.device) * self.step
+
     def straight_search(self, own: torch.Tensor, last_move: torch.Tensor) -> torch.Tensor:
         """Repeat the last move (the first towards the area's centre), turning clockwise at
         the area's edge."""
         towards_centre = greedy_axis_move(0.5 - own[..., 0], 0.5 - own[..., 1])
         last_move = last_move.to(own.device)
         heading = torch.where(last_move < 0, towards_centre, last_move)
-        unit = [[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]]
-        steps = torch.tensor(unit, dtype=own.dtype, device=own.device) * self.step
-        ahead = own + steps[heading]
+        ahead = own + self.moves(own)[heading]
         leaving = ((ahead < 0) | (ahead > 1)).any(-1)
         return torch.where(leaving, (heading + 3) % 4, heading)
 

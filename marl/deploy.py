@@ -17,6 +17,7 @@ from env.local_rule import (
     EXPLORE_SLOTS,
     LocalGreedyRule,
 )
+from env.physics import DIRECTIONS
 from env.schemes import Scheme
 from marl.networks import AgentQNetwork
 
@@ -74,8 +75,7 @@ class NumpyRule:
         self.u, self.m, self.levels, self.scheme = rule.u, rule.m, rule.levels, rule.scheme
         self.step, self.to_area, self.sense = rule.step, rule.to_area, rule.sense
         self.too_close = rule.too_close
-        unit = ((1.0, 0.0), (0.0, 1.0), (-1.0, 0.0), (0.0, -1.0), (0.0, 0.0))
-        self.steps = np.array(unit, np.float32) * np.float32(self.step)
+        self.steps = np.array(DIRECTIONS, np.float32) * np.float32(self.step)
         self.cells = rule.cells.numpy().astype(np.float32)
 
     def initial_memory(self) -> dict[str, np.ndarray]:
