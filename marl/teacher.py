@@ -23,13 +23,14 @@ class LocalGreedyTeacher:
 
     def __init__(self, env: UplinkEnv) -> None:
         self.rule = env.local_rule
+        self.opts = {"device": env.device, "dtype": env.dtype}  # where the observations live
         self.kinds = ("uav", "user") if env.num_user_agents else ("uav",)
 
     def initial_state(self, batch: int, counts: dict[str, int]) -> dict[str, Any]:
         """Each UAV's last move (-1 = none yet) and its empty memory."""
         shape = (batch, counts["uav"])
-        last = torch.full(shape, -1, dtype=torch.long)
-        return {"uav": last, "memory": self.rule.initial_memory(shape)}
+        last = torch.full(shape, -1, dtype=torch.long, device=self.opts["device"])
+        return {"uav": last, "memory": self.rule.initial_memory(shape, **self.opts)}
 
     @torch.no_grad()
     def act(
@@ -54,11 +55,12 @@ class LocalGreedyTeacher:
         actually made."""
         played = batch.actions["uav"]
         b, t, n = played.shape
-        hidden = self.initial_state(b, {"uav": n})
-        last, memory = hidden["uav"], hidden["memory"]
+        obs = batch.obs["uav"]
+        last = torch.full((b, n), -1, dtype=torch.long, device=obs.device)
+        memory = self.rule.initial_memory((b, n), device=obs.device, dtype=obs.dtype)
         uav = []
         for step in range(t):
-            action, memory = self.rule.uav_actions(batch.obs["uav"][:, step], last, memory)
+            action, memory = self.rule.uav_actions(obs[:, step], last, memory)
             uav.append(action)
             last = played[:, step]
         labels = {"uav": torch.stack(uav, 1)}
