@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import dataclasses
 
+import numpy as np
 import torch
 
 from env.physics import DIRECTIONS
@@ -84,6 +85,35 @@ class LocalGreedyRule:
         self.too_close = COLLISION_MARGIN * s.min_distance / s.area
         centres = (torch.arange(COVER_CELLS, dtype=torch.float64) + 0.5) / COVER_CELLS
         self.cells = torch.cartesian_prod(centres, centres)  # [C, 2]
+        # Where the relative xy of the other UAVs and of the GUs sit in a UAV's observation
+        # (feature-major: all x, then all y), as [N, 2] indices that torch and numpy share.
+        n, m = self.u - 1, self.m
+        self._gu = 2 + 3 * n
+        self._uav_xy = np.stack([2 + n + np.arange(n), 2 + 2 * n + np.arange(n)], -1)
+        self._gu_xy = np.stack([self._gu + m + np.arange(m), self._gu + 2 * m + np.arange(m)], -1)
+
+    def uav_fields(self, obs):
+        """What the rule reads of UAV observations [..., D] (torch or numpy): own xy, the other
+        UAVs' visibility and relative xy [..., U-1, 2], the GUs' visibility, relative xy
+        [..., M, 2] (area units) and normalized averages."""
+        n, m, g = self.u - 1, self.m, self._gu
+        return (
+            obs[..., 0:2],
+            obs[..., 2 : 2 + n] > 0,
+            obs[..., self._uav_xy] * self.to_area,
+            obs[..., g : g + m] > 0,
+            obs[..., self._gu_xy] * self.to_area,
+            obs[..., g + 3 * m : g + 4 * m],
+        )
+
+    def user_fields(self, obs):
+        """What the rule reads of GU observations [..., D] (torch or numpy): the last
+        association (0 = none, else UAV index + 1), the UAVs' visibility and squared
+        relative distances (feature units)."""
+        u = self.u
+        o = 2 + (u + 1) + 1
+        squared = obs[..., o + u : o + 2 * u] ** 2 + obs[..., o + 2 * u : o + 3 * u] ** 2
+        return obs[..., 2 : 3 + u].argmax(-1), obs[..., o : o + u] > 0, squared
 
     def initial_memory(
         self, shape: tuple[int, ...], device: torch.device | str = "cpu", dtype=torch.float32
@@ -109,15 +139,7 @@ class LocalGreedyRule:
         """obs [..., D], last moves [...] (-1 = none) and the memory of the slots before ->
         (directions [...], the memory with this observation taken in)."""
         m, n = self.m, self.u - 1
-        own = obs[..., 0:2]
-        o = 2
-        uav_vis = obs[..., o : o + n] > 0
-        uav_rel = torch.stack([obs[..., o + n : o + 2 * n], obs[..., o + 2 * n : o + 3 * n]], -1)
-        o += 3 * n
-        gu_vis = obs[..., o : o + m] > 0
-        gu_rel = torch.stack([obs[..., o + m : o + 2 * m], obs[..., o + 2 * m : o + 3 * m]], -1)
-        gu_rel, uav_rel = gu_rel * self.to_area, uav_rel * self.to_area
-        gu_avg = obs[..., o + 3 * m : o + 4 * m]
+        own, uav_vis, uav_rel, gu_vis, gu_rel, gu_avg = self.uav_fields(obs)
         # A GU is left to another UAV when a UAV in sight is strictly closer to it.
         own_sq = (gu_rel**2).sum(-1)  # [..., M]
         other_sq = ((gu_rel.unsqueeze(-3) - uav_rel.unsqueeze(-2)) ** 2).sum(-1)  # [...,U-1,M]
@@ -200,11 +222,8 @@ class LocalGreedyRule:
 
     def user_actions(self, obs: torch.Tensor) -> torch.Tensor:
         """obs [..., D] -> GU actions [...] in the scheme's action layout."""
-        u, b = self.u, self.levels
-        last = obs[..., 2 : 3 + u].argmax(-1)  # 0 = none, else UAV index + 1
-        o = 2 + (u + 1) + 1
-        vis = obs[..., o : o + u] > 0
-        sq = obs[..., o + u : o + 2 * u] ** 2 + obs[..., o + 2 * u : o + 3 * u] ** 2
+        b = self.levels
+        last, vis, sq = self.user_fields(obs)
         nearest = sq.masked_fill(~vis, torch.inf).argmin(-1) + 1
         kept = torch.where(last > 0, last, torch.ones_like(last))
         association = torch.where(vis.any(-1), nearest, kept)

@@ -72,10 +72,10 @@ class NumpyRule:
     agent runs on board beside its network (the same actions, tested)."""
 
     def __init__(self, rule: LocalGreedyRule) -> None:
+        self.rule = rule
         self.u, self.m, self.levels, self.scheme = rule.u, rule.m, rule.levels, rule.scheme
-        self.step, self.to_area, self.sense = rule.step, rule.to_area, rule.sense
-        self.too_close = rule.too_close
-        self.steps = np.array(DIRECTIONS, np.float32) * np.float32(self.step)
+        self.sense, self.too_close = rule.sense, rule.too_close
+        self.steps = np.array(DIRECTIONS, np.float32) * np.float32(rule.step)
         self.cells = rule.cells.numpy().astype(np.float32)
 
     def initial_memory(self) -> dict[str, np.ndarray]:
@@ -97,15 +97,7 @@ class NumpyRule:
     ) -> tuple[int, dict[str, np.ndarray]]:
         """One UAV's direction and its updated memory (`LocalGreedyRule.uav_actions`)."""
         m, n = self.m, self.u - 1
-        own = obs[0:2]
-        o = 2
-        uav_vis = obs[o : o + n] > 0
-        uav_rel = np.stack([obs[o + n : o + 2 * n], obs[o + 2 * n : o + 3 * n]], -1)
-        o += 3 * n
-        gu_vis = obs[o : o + m] > 0
-        gu_rel = np.stack([obs[o + m : o + 2 * m], obs[o + 2 * m : o + 3 * m]], -1)
-        gu_rel, uav_rel = gu_rel * np.float32(self.to_area), uav_rel * np.float32(self.to_area)
-        gu_avg = obs[o + 3 * m : o + 4 * m]
+        own, uav_vis, uav_rel, gu_vis, gu_rel, gu_avg = self.rule.uav_fields(obs)
         own_sq = (gu_rel**2).sum(-1)
         other_sq = ((gu_rel[None] - uav_rel[:, None]) ** 2).sum(-1)  # [U-1, M]
         claimed = (uav_vis[:, None] & (other_sq < own_sq[None])).any(0)
@@ -167,15 +159,12 @@ class NumpyRule:
 
     def user_action(self, obs: np.ndarray) -> int:
         """One GU's action (`LocalGreedyRule.user_actions`)."""
-        u, b = self.u, self.levels
-        last = int(obs[2 : 3 + u].argmax())
-        o = 2 + (u + 1) + 1
-        vis = obs[o : o + u] > 0
+        b = self.levels
+        last, vis, sq = self.rule.user_fields(obs)
         if vis.any():
-            sq = obs[o + u : o + 2 * u] ** 2 + obs[o + 2 * u : o + 3 * u] ** 2
             association = int(np.where(vis, sq, np.inf).argmin()) + 1
         else:
-            association = last if last > 0 else 1
+            association = int(last) if last > 0 else 1
         if self.scheme is Scheme.TAPC:
             return association * b + (b - 1)
         if self.scheme is Scheme.TPC:

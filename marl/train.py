@@ -99,6 +99,8 @@ class Trainer:
             config.buffer_episodes, horizon, shapes, self.env.state_dim, expert=labels
         )
         self.teacher = LocalGreedyTeacher(self.env) if config.demo_episodes else None
+        # Episodes of each batch from the agents' own buffer (the rest are demonstrations).
+        self.own_batch = config.batch_episodes - (config.demo_batch if config.demo_episodes else 0)
         self.demos = (
             EpisodeBuffer(config.demo_episodes, horizon, shapes, self.env.state_dim, labels)
             if config.demo_episodes
@@ -191,7 +193,7 @@ class Trainer:
         cfg = self.config
         if self.demos is None:
             return self.buffer.sample(cfg.batch_episodes, self.generator), 0
-        own = self.buffer.sample(cfg.batch_episodes - cfg.demo_batch, self.generator)
+        own = self.buffer.sample(self.own_batch, self.generator)
         demos = self.demos.sample(cfg.demo_batch, self.generator)
         labelled = cfg.batch_episodes if cfg.demo_relabel else cfg.demo_batch
         return type(own).cat([demos, own]), labelled
@@ -276,11 +278,10 @@ class Trainer:
                     writer.add_scalar("charts/eval_gamma_f_gbit", last_eval, 0)
                     log.writerow({"episodes": 0, "eval_gamma_f_gbit": round(last_eval, 4)})
                     bar.write(f"after pretraining: evaluation {last_eval:.1f} Gbit")
-            own_batch = cfg.batch_episodes - (cfg.demo_batch if self.demos is not None else 0)
             while not self.finished(start):
                 train_value = self.collect()
                 info = {"loss": math.nan}
-                if self.buffer.size >= own_batch:
+                if self.buffer.size >= self.own_batch:
                     for _ in range(cfg.updates_per_collection):
                         batch, demo_rows = self.sample()
                         batch = batch.to(cfg.device)
