@@ -15,9 +15,9 @@ import json
 import statistics
 
 from env import evaluate_plan, load_scenario
+from policies.reference import hover_at_centres_plan
 from solvers.bcd_sca import SolverSettings, solve_scenario
 from solvers.bound import upper_bound_gbit
-from solvers.reference import hover_at_centres_plan
 
 
 def main() -> None:

@@ -17,7 +17,7 @@ from marl.train import Trainer
 
 
 def measure(scenario: str, num_envs: int, hidden: int, updates: int) -> dict:
-    cfg = TrainConfig(
+    cfg = TrainConfig.flat(
         scenario=scenario,
         num_envs=num_envs,
         hidden=hidden,
@@ -28,15 +28,16 @@ def measure(scenario: str, num_envs: int, hidden: int, updates: int) -> dict:
     trainer = Trainer(cfg)
     start = time.perf_counter()
     collections = 0
-    while trainer.buffer.size < cfg.batch_episodes or collections < 2:
+    batch = cfg.learner.batch_episodes
+    while trainer.buffer.size < batch or collections < 2:
         trainer.collect()
         collections += 1
     collect_s = time.perf_counter() - start
     slots = collections * num_envs * trainer.scenario.horizon
-    trainer.learner.train_step(trainer.buffer.sample(cfg.batch_episodes, trainer.generator))
+    trainer.learner.train_step(trainer.buffer.sample(batch, trainer.generator))
     start = time.perf_counter()
     for _ in range(updates):
-        trainer.learner.train_step(trainer.buffer.sample(cfg.batch_episodes, trainer.generator))
+        trainer.learner.train_step(trainer.buffer.sample(batch, trainer.generator))
     update_s = (time.perf_counter() - start) / updates
     return {
         "slots_collected_per_s": round(slots / collect_s),

@@ -5,27 +5,9 @@ from __future__ import annotations
 import json
 from collections.abc import Sequence
 
-from env.cli import ArgumentParser, run_cli
-from env.plan import Metrics, evaluate_plan, load_plan
+from cli import ArgumentParser, format_metrics, run_cli
+from env.plan import evaluate_plan, load_plan
 from env.scenario import load_scenario
-
-
-def format_metrics(metrics: Metrics) -> str:
-    """A short human-readable report of one plan's metrics."""
-    lines = [
-        f"fairness-weighted throughput  {metrics.fairness_weighted_gbit:10.3f} Gbit",
-        f"total throughput              {metrics.total_gbit:10.3f} Gbit",
-        f"Jain index (last slot, mean)  {metrics.final_jain:10.4f} {metrics.mean_jain:8.4f}",
-        "per-GU throughput (Gbit)      "
-        + " ".join(f"{g:.2f}" for g in metrics.user_throughput_gbit),
-        f"collisions                    {metrics.collisions:10d}",
-    ]
-    if metrics.violations:
-        lines.append(f"violations ({len(metrics.violations)}):")
-        lines += [f"  - {v}" for v in metrics.violations]
-    else:
-        lines.append("violations                          none")
-    return "\n".join(lines)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -1,4 +1,4 @@
-"""The physics of SPEC.md as pure, batched functions (batch dimension first).
+"""The physics of docs/model.md as pure, batched functions (batch dimension first).
 
 Every function takes torch tensors whose first dimension is the batch B and returns new
 tensors; none keeps state. The batched environment, the plan evaluator and the solver's
@@ -23,7 +23,7 @@ F = TypeVar("F", bound=Callable[..., Any])
 
 _LOG2_E = 1.0 / math.log(2.0)
 
-# UAV flight directions phi in {0, pi/2, pi, -pi/2} (SPEC.md "Mobility"), then hover (opt-in).
+# UAV flight directions phi in {0, pi/2, pi, -pi/2} (docs/model.md "Mobility"), then hover (opt-in).
 DIRECTIONS = ((1.0, 0.0), (0.0, 1.0), (-1.0, 0.0), (0.0, -1.0), (0.0, 0.0))
 
 
@@ -73,7 +73,7 @@ def path_gain(squared_distance: torch.Tensor, height: float, rho0: float) -> tor
 def channel_gain(
     uav_xy: torch.Tensor, user_xy: torch.Tensor, height: float, rho0: float
 ) -> torch.Tensor:
-    """g[u,m] = rho0 / (H^2 + |q_u - w_m|^2), eq. (3) with the altitude H (SPEC.md 1) [B,U,M]."""
+    """g[u,m] = rho0 / (H^2 + |q_u - w_m|^2), eq. (3) (docs/model.md item 1) [B,U,M]."""
     return path_gain(squared_distance(uav_xy, user_xy), height, rho0)
 
 
@@ -98,7 +98,7 @@ def schedule(gain: torch.Tensor, association: torch.Tensor, power: torch.Tensor)
 def sinr(
     gain: torch.Tensor, served: torch.Tensor, power: torch.Tensor, noise_power: float
 ) -> torch.Tensor:
-    """SINR at each UAV of the GU it serves, eq. (6) as corrected by SPEC.md item 4 [B,U].
+    """SINR at each UAV of the GU it serves, eq. (6) as corrected by docs/model.md item 4 [B,U].
 
     SINR_u = p[m] g[u,m] / (N + sum over GUs m' served by other UAVs of p[m'] g[u,m']):
     the interference at UAV u travels on g[u,m']. Zero for a UAV that serves nobody.
@@ -135,7 +135,7 @@ def fdma_rate(
     noise_power: float,
     bandwidth: float,
 ) -> torch.Tensor:
-    """FDMA-TAC rate (SPEC.md "Schemes"): UAV u owns band B/U alone, so no interference [B,M].
+    """FDMA-TAC rate (docs/model.md "Schemes"): UAV u owns band B/U alone, so no interference [B,M].
 
     gamma[m] = (B/U) log2(1 + p[m] g[u,m] / (N0 B/U)) for the GU u serves; N0 B = noise_power.
     """
@@ -161,14 +161,15 @@ def slot_rates(
 
 
 @numpy_compatible
-def running_average(cumulative: torch.Tensor, t: int) -> torch.Tensor:
-    """avg_t^m = Gamma_t^m / t, the average throughput per slot including slot t (Section 3.1.3)."""
+def running_average(cumulative: torch.Tensor, t: Any) -> torch.Tensor:
+    """avg_t^m = Gamma_t^m / t, the average throughput per slot including slot t (Section 3.1.3);
+    `t` is a number or a tensor that broadcasts (e.g. [1,T,1] for whole episodes)."""
     return cumulative / t
 
 
 @numpy_compatible
 def jain_index(average: torch.Tensor) -> torch.Tensor:
-    """Jain's index eta_t = (sum_m avg)^2 / (M sum_m avg^2), eq. (8) as SPEC.md item 7 [B].
+    """Jain's index eta_t = (sum_m avg)^2 / (M sum_m avg^2), eq. (8) as docs/model.md item 7 [B].
 
     Zero when every average is zero (nobody served yet).
     """
@@ -183,13 +184,26 @@ def jain_index(average: torch.Tensor) -> torch.Tensor:
 
 
 @numpy_compatible
-def fairness_weighted_throughput(rates: torch.Tensor, slot: float) -> torch.Tensor:
-    """Gamma_f = sum_t eta_t sum_m gamma_t^m tau, eq. (9), in bit [B]; rates are [B,T,M] bit/s."""
+def fairness_weighted_slot(eta: torch.Tensor, rates: torch.Tensor, slot: float) -> torch.Tensor:
+    """One slot's term of eq. (9), eta_t sum_m gamma_t^m tau, in bit: eta [...], rates [...,M]."""
+    return eta * (rates * slot).sum(-1)
+
+
+@numpy_compatible
+def throughput_over_time(rates: torch.Tensor, slot: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """Cumulative throughput Gamma_t^m [B,T,M] (bit) and Jain's index eta_t [B,T] of eq. (8)
+    along whole episodes of rates [B,T,M] (bit/s)."""
     horizon = rates.shape[1]
     cumulative = torch.cumsum(rates * slot, dim=1)
     steps = torch.arange(1, horizon + 1, dtype=rates.dtype, device=rates.device).view(1, -1, 1)
-    eta = jain_index(cumulative / steps)
-    return (eta * rates.sum(-1) * slot).sum(-1)
+    return cumulative, jain_index(running_average(cumulative, steps))
+
+
+@numpy_compatible
+def fairness_weighted_throughput(rates: torch.Tensor, slot: float) -> torch.Tensor:
+    """Gamma_f = sum_t eta_t sum_m gamma_t^m tau, eq. (9), in bit [B]; rates are [B,T,M] bit/s."""
+    _, eta = throughput_over_time(rates, slot)
+    return fairness_weighted_slot(eta, rates, slot).sum(-1)
 
 
 @numpy_compatible

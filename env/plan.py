@@ -2,7 +2,7 @@
 
 A plan fixes, for one scenario, where the UAVs are during each slot, which UAV each GU asks
 for and at what power. The solver writes one, a MARL rollout records one, a person can make
-one by hand; `evaluate_plan` turns any of them into SPEC.md's metrics with the physics of
+one by hand; `evaluate_plan` turns any of them into docs/model.md's metrics with the physics of
 `env.physics`, and lists every constraint the plan breaks.
 """
 
@@ -34,7 +34,7 @@ class PlanError(ValueError):
 
 @dataclasses.dataclass(frozen=True)
 class Plan:
-    """One episode's decisions (SPEC.md "Plans").
+    """One episode's decisions (docs/model.md "Plans").
 
     uav_start [U,2]: positions before slot 1. user_xy [M,2]: GU positions.
     uav_xy [T,U,2]: positions during slot t. association [T,M]: 0 = none, 1..U.
@@ -138,7 +138,7 @@ def load_plan(path: str | Path) -> Plan:
 
 @dataclasses.dataclass
 class Metrics:
-    """SPEC.md's metrics of one plan, plus the findings of the feasibility check."""
+    """docs/model.md's metrics of one plan, plus the findings of the feasibility check."""
 
     fairness_weighted_gbit: float
     total_gbit: float
@@ -230,7 +230,7 @@ def _find_violations(scenario: Scenario, plan: Plan, max_listed: int = 20) -> li
 
 
 def evaluate_plan(scenario: Scenario, plan: Plan | str | Path) -> Metrics:
-    """Score a plan with SPEC.md's physics (float64) and list its violations.
+    """Score a plan with docs/model.md's physics (float64) and list its violations.
 
     Infeasible plans are still scored; their findings are in `Metrics.violations`.
     Implements eqs. (3), (6)-(9) through `env.physics`, slot by slot in one batch.
@@ -248,11 +248,10 @@ def evaluate_plan(scenario: Scenario, plan: Plan | str | Path) -> Metrics:
     rates, _ = physics.slot_rates(
         gain, association, power, scenario.noise_power, scenario.bandwidth, plan.spectrum
     )
-    tau = scenario.slot
-    cumulative = torch.cumsum(rates * tau, dim=0)
-    steps = torch.arange(1, plan.horizon + 1, dtype=rates.dtype).unsqueeze(-1)
-    jain = physics.jain_index(cumulative / steps)
-    fairness_weighted = float((jain * rates.sum(-1) * tau).sum())
+    # The slots are the batch above; the episode is a batch of one for eq. (8)-(9).
+    cumulative, jain = physics.throughput_over_time(rates.unsqueeze(0), scenario.slot)
+    cumulative, jain = cumulative[0], jain[0]
+    fairness_weighted = float(physics.fairness_weighted_slot(jain, rates, scenario.slot).sum())
     collisions = int(physics.count_collisions(xy, scenario.min_distance).sum())
     return Metrics(
         fairness_weighted_gbit=fairness_weighted / 1e9,

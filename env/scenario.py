@@ -1,4 +1,4 @@
-"""The scenario: every parameter of SPEC.md's table, loaded from YAML and validated.
+"""The scenario: every parameter of the model (docs/model.md), loaded from YAML and validated.
 
 A `Scenario` is frozen: the environment, the evaluator and the solver all read the same one.
 Bad input raises `ScenarioError`, whose message names the key, the value and what is allowed.
@@ -17,12 +17,12 @@ import yaml
 
 
 class ScenarioError(ValueError):
-    """A scenario file or value that breaks SPEC.md's contract."""
+    """A scenario file or value that breaks the model's contract (docs/model.md)."""
 
 
 @dataclasses.dataclass(frozen=True)
 class Scenario:
-    """System parameters; defaults are the paper's Table 2 and Section 6.1 (SPEC.md)."""
+    """System parameters; defaults are the paper's Table 2 and Section 6.1 (docs/model.md)."""
 
     num_uavs: int = 4
     num_users: int = 5
@@ -42,14 +42,14 @@ class Scenario:
     collision_penalty: float = -1.0
     seed: int = 0
     hover_action: bool = False
-    # Explicit layout; when absent, `layout()` draws it from `seed`.
+    # Explicit layout; when absent, `layout()` draws layout `seed` (env.layouts).
     uav_start: tuple[tuple[float, float], ...] | None = None
     user_positions: tuple[tuple[float, float], ...] | None = None
 
     def __post_init__(self) -> None:
         _validate(self)
 
-    # Derived quantities (SPEC.md "Physics of one slot").
+    # Derived quantities (docs/model.md "Physics of one slot").
     @property
     def rho0(self) -> float:
         """Channel gain at the 1 m reference distance, linear."""
@@ -77,21 +77,11 @@ class Scenario:
         return self.bandwidth * self.slot * math.log2(1.0 + snr)
 
     def layout(self) -> tuple[np.ndarray, np.ndarray]:
-        """UAV starts [U,2] and GU positions [M,2] of this scenario.
+        """UAV starts [U,2] and GU positions [M,2] of this scenario: layout `seed` of
+        `env.layouts` (explicit positions win)."""
+        from env.layouts import draw_layout  # env.layouts builds on this module
 
-        Explicit positions win; otherwise both are drawn uniformly in the area from `seed`
-        (UAV starts redrawn until every pair is at least `min_distance` apart).
-        """
-        rng = np.random.default_rng(self.seed)
-        uav = rng.uniform(0.0, self.area, (self.num_uavs, 2))
-        while _closest_pair(uav) < self.min_distance:
-            uav = rng.uniform(0.0, self.area, (self.num_uavs, 2))
-        users = rng.uniform(0.0, self.area, (self.num_users, 2))
-        if self.uav_start is not None:
-            uav = np.asarray(self.uav_start, dtype=float)
-        if self.user_positions is not None:
-            users = np.asarray(self.user_positions, dtype=float)
-        return uav, users
+        return draw_layout(self, self.seed)
 
     def with_layout(self, uav_start: Any, user_positions: Any) -> Scenario:
         """The same scenario with an explicit layout (e.g. one episode of a batched env)."""
@@ -115,7 +105,7 @@ _NON_NEGATIVE = {"sense_range", "min_distance", "seed"}
 _AT_LEAST = {"num_uavs": 1, "num_users": 1, "horizon": 1, "power_levels": 2}
 
 
-def _closest_pair(points: np.ndarray) -> float:
+def closest_pair(points: np.ndarray) -> float:
     if len(points) < 2:
         return math.inf
     diff = points[:, None, :] - points[None, :, :]
@@ -182,6 +172,8 @@ def _validate(s: Scenario) -> None:
     for key in _NON_NEGATIVE:
         if not getattr(s, key) >= 0:
             raise ScenarioError(f"{key}: must be >= 0, got {getattr(s, key)!r}")
+    if s.seed > 2**63 - 1:
+        raise ScenarioError(f"seed: must be <= 2^63 - 1, got {s.seed!r}")
     for key, low in _AT_LEAST.items():
         if getattr(s, key) < low:
             raise ScenarioError(f"{key}: must be >= {low}, got {getattr(s, key)!r}")
@@ -201,9 +193,9 @@ def _validate(s: Scenario) -> None:
             raise ScenarioError(
                 f"{key}[{i}] = {list(points[i])} lies outside the area [0, {s.area:g}]^2"
             )
-    if s.uav_start is not None and _closest_pair(np.asarray(s.uav_start)) < s.min_distance:
+    if s.uav_start is not None and closest_pair(np.asarray(s.uav_start)) < s.min_distance:
         raise ScenarioError(
-            f"uav_start: two UAVs start {_closest_pair(np.asarray(s.uav_start)):.3g} m apart, "
+            f"uav_start: two UAVs start {closest_pair(np.asarray(s.uav_start)):.3g} m apart, "
             f"closer than min_distance = {s.min_distance:g} m"
         )
 
@@ -234,7 +226,7 @@ def from_dict(data: Any, source: str = "scenario") -> Scenario:
 
 
 def load_scenario(path: str | Path) -> Scenario:
-    """Load a scenario YAML file with `yaml.safe_load`; missing keys take SPEC.md's defaults."""
+    """Load a scenario YAML file with `yaml.safe_load`; missing keys take the model's defaults."""
     path = Path(path)
     try:
         text = path.read_text()

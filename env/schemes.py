@@ -1,4 +1,4 @@
-"""The four communication schemes of Section 6.3 (SPEC.md "Schemes"): who decides what."""
+"""The four communication schemes of Section 6.3 (docs/model.md "Schemes"): who decides what."""
 
 from __future__ import annotations
 
@@ -42,7 +42,7 @@ class ActionLayout:
 
 
 def action_layout(scenario: Scenario, scheme: Scheme | str) -> ActionLayout:
-    """UAV: 4 directions (+ hover when enabled); GU actions per SPEC.md's scheme table."""
+    """UAV: 4 directions (+ hover when enabled); GU actions per docs/model.md's scheme table."""
     scheme = Scheme.parse(scheme)
     uav_actions = 5 if scenario.hover_action else 4
     b, u = scenario.power_levels, scenario.num_uavs

@@ -5,9 +5,10 @@
 
 For each seed, the scenario's own rule draws the layout (GU positions and UAV starts); the
 BCD/SCA solver plans the episode knowing everything; the MARL policy plays it by distributed
-execution; reference plans hover where the UAVs start and over k-means centres; the local
-greedy rule of `env.local_rule` plays it on each agent's own observations and a UAV's memory
-of them (what a hand-written distributed policy gets, and the shipped policy's adviser), and
+execution; reference plans (`policies.reference`) hover where the UAVs start and over k-means
+centres; the local rule of `policies.local_rule` plays it on each agent's own observations and
+a UAV's memory of them (what a hand-written distributed policy gets, and the shipped policy's
+adviser), and
 once more seeing every entity (its price of partial observation); every other compatible
 checkpoint shipped in `checkpoints/` (other schemes, full sensing, no advice) is played too.
 Every plan is scored by `env.evaluate_plan`. The table reports, per method, the mean and
@@ -27,8 +28,8 @@ import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+from cli import ArgumentParser, parse_seeds, run_cli
 from env import Metrics, Plan, Scenario, evaluate_plan, load_scenario
-from env.cli import ArgumentParser, parse_seeds, run_cli
 from env.scenario import to_dict
 from experiments import figures
 from marl.evaluate import (
@@ -38,13 +39,13 @@ from marl.evaluate import (
     local_rule_plans,
     rollout_plans,
 )
+from policies.reference import hover_at_centres_plan, hover_at_start_plan
 from solvers.bcd_sca import SolverSettings, solve_scenario
 from solvers.bound import upper_bound_gbit
-from solvers.reference import hover_at_centres_plan, hover_at_start_plan
 
 SOLVER = "bcd_sca"
-TEACHER = "local_greedy"
-TEACHER_FULL = "local_greedy_full_sensing"
+RULE = "local_rule"
+RULE_FULL = "local_rule_full_sensing"
 DEFAULT_CHECKPOINT = "checkpoints/hc_qmix_tapc_paper.pt"
 COLUMNS = (
     "fairness_weighted_gbit",
@@ -131,7 +132,7 @@ def run_comparison(
     # 1.5 x the side sees the whole square (the diagonal is 1.41 x) and, for the paper, is
     # scenarios/paper_full_sensing.yaml's 3000 m.
     full_sight = max(scenario.sense_range, 1.5 * scenario.area)
-    for name, sensing in ((TEACHER, None), (TEACHER_FULL, full_sight)):
+    for name, sensing in ((RULE, None), (RULE_FULL, full_sight)):
         for sc, plan, m in local_rule_plans(scenario, seeds, sensing):
             record(name, sc.seed, plan, m)
     latency: dict[str, dict[str, float]] = {}
@@ -143,8 +144,8 @@ def run_comparison(
             record(name, sc.seed, plan, m)
         latency[name] = decision_latency(policy, scenario)
         training[name] = {
-            "algo": policy.config.algo,
-            "scheme": policy.config.scheme,
+            "algo": policy.config.run.algo,
+            "scheme": policy.config.run.scheme,
             "episodes": int(policy.counters.get("episodes", 0)),
             "minutes": policy.counters.get("wall_s", 0.0) / 60,
         }
@@ -329,7 +330,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     def progress(line: str) -> None:
         print(line, file=sys.stderr, flush=True)
 
-    references = ["hover_centres", "hover_start", TEACHER, TEACHER_FULL]
+    references = ["hover_centres", "hover_start", RULE, RULE_FULL]
     methods = ", ".join([SOLVER, *checkpoints, *references])
     progress(f"comparing {methods} on seeds {args.seeds}")
     comparison = run_comparison(scenario, seeds, checkpoints, progress=progress)

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from env.cli import ArgumentParser, run_cli
+from cli import ArgumentParser, run_cli
 from experiments import figures
 
 FIGURES = {
@@ -35,10 +35,12 @@ FIGURES = {
 }
 # The settings of the paper-method HC-QMIX policies (checkpoints/README.md: `_no_advice` and the
 # other schemes), used for every method: the curves compare the algorithms, without advice.
+# MADDPG has no TD(lambda) targets: it gets the rest.
 TRAIN_OPTIONS = [
-    "--num-envs", "8", "--hidden", "64", "--td-lambda", "0.6", "--obs-time",
-    "--updates-per-collection", "4", "--threads", "1",
+    "--num-envs", "8", "--hidden", "64", "--input-time", "--updates-per-collection", "4",
+    "--threads", "1",
 ]  # fmt: skip
+VALUE_OPTIONS = ["--td-lambda", "0.6"]
 
 
 def read_curve(csv_path: Path) -> tuple[np.ndarray, np.ndarray]:
@@ -96,6 +98,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 sys.executable, "-m", "marl.train", "--scenario", args.scenario, "--algo", algo,
                 "--scheme", scheme, "--seed", str(seed), "--run-dir", str(run_dir),
                 "--eval-every-episodes", str(args.eval_every_episodes), *budget, *TRAIN_OPTIONS,
+                *([] if algo == "maddpg" else VALUE_OPTIONS),
             ]  # fmt: skip
             runs.append((name, seed, run_dir, command))
     pending, active = list(runs), []

@@ -22,39 +22,17 @@ class EpisodeBatch:
     state: torch.Tensor  # [B, T+1, S]
     reward: torch.Tensor  # [B, T]
     filled: torch.Tensor  # [B, T] float (1 = real slot)
-    expert: dict[str, torch.Tensor] | None = None  # [B, T, N] long: a demonstrator's actions
 
     def to(self, device: torch.device | str) -> EpisodeBatch:
         move = {
             k: {t: v.to(device) for t, v in getattr(self, k).items()}
             for k in ("obs", "avail", "actions")
         }
-        if self.expert is not None:
-            move["expert"] = {t: v.to(device) for t, v in self.expert.items()}
         return EpisodeBatch(
             **move,
             state=self.state.to(device),
             reward=self.reward.to(device),
             filled=self.filled.to(device),
-        )
-
-    @staticmethod
-    def cat(batches: list[EpisodeBatch]) -> EpisodeBatch:
-        """Episodes of several batches, in order, as one batch (expert labels kept when
-        every batch has them)."""
-        kinds = batches[0].obs
-        keys = ["obs", "avail", "actions"]
-        if all(b.expert is not None for b in batches):
-            keys.append("expert")
-        return EpisodeBatch(
-            **{
-                key: {k: torch.cat([getattr(b, key)[k] for b in batches]) for k in kinds}
-                for key in keys
-            },
-            **{
-                key: torch.cat([getattr(b, key) for b in batches])
-                for key in ("state", "reward", "filled")
-            },
         )
 
 
@@ -67,9 +45,7 @@ class EpisodeBuffer:
         horizon: int,
         agent_shapes: dict[str, tuple[int, int, int]],  # type -> (N, obs_dim, num_actions)
         state_dim: int,
-        expert: bool = False,
     ) -> None:
-        """`expert`: also hold a demonstrator's action labels for every slot."""
         self.capacity, self.horizon = capacity, horizon
         self.types = list(agent_shapes)
         t1 = horizon + 1
@@ -82,7 +58,6 @@ class EpisodeBuffer:
             k: torch.zeros(capacity, horizon, n, dtype=torch.long)
             for k, (n, _, _) in agent_shapes.items()
         }
-        self.expert = {k: torch.zeros_like(v) for k, v in self.actions.items()} if expert else None
         self.state = torch.zeros(capacity, t1, state_dim)
         self.reward = torch.zeros(capacity, horizon)
         self.filled = torch.zeros(capacity, horizon)
@@ -97,8 +72,6 @@ class EpisodeBuffer:
             self.obs[k][idx] = batch.obs[k].cpu()
             self.avail[k][idx] = batch.avail[k].cpu()
             self.actions[k][idx] = batch.actions[k].cpu()
-            if self.expert is not None:
-                self.expert[k][idx] = batch.expert[k].cpu()
         self.state[idx] = batch.state.cpu()
         self.reward[idx] = batch.reward.cpu()
         self.filled[idx] = batch.filled.cpu()
@@ -117,5 +90,4 @@ class EpisodeBuffer:
             state=self.state[idx],
             reward=self.reward[idx],
             filled=self.filled[idx],
-            expert=None if self.expert is None else {k: v[idx] for k, v in self.expert.items()},
         )

@@ -18,7 +18,8 @@ from typing import Any
 import numpy as np
 import torch
 
-FORMAT = "uav-uplink-marl/1"
+# 2: settings grouped as run / learner / inputs (marl.config); 1 held them flat.
+FORMAT = "uav-uplink-marl/2"
 
 
 class CheckpointError(ValueError):
@@ -65,6 +66,11 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
     except (RuntimeError, EOFError, zipfile.BadZipFile, pickle.UnpicklingError, OSError) as exc:
         reason = str(exc).strip().splitlines()[0][:120] if str(exc).strip() else type(exc).__name__
         raise CheckpointError(f"{path}: not a readable checkpoint ({reason})") from None
+    if isinstance(data, dict) and data.get("format") == "uav-uplink-marl/1":
+        raise CheckpointError(
+            f"{path}: written by an older version (uav-uplink-marl/1, flat settings); "
+            "retrain it with this version"
+        )
     if not isinstance(data, dict) or data.get("format") != FORMAT:
         raise CheckpointError(f"{path}: not a {FORMAT} checkpoint")
     return data

@@ -3,8 +3,8 @@
     python -m marl.evaluate (--checkpoint C | --local-rule) [--scenario S] [--episodes N]
         [--seed K] [--json] [--save-plans DIR]
 
-Episode i uses the layout the scenario's own rule draws for seed K + i (the same layouts the
-solver and the comparison see). Each agent acts greedily on its own observation and GRU
+Episode i is played on layout K + i of `env.layouts` (the layouts the solver and the
+comparison see; training never plays them). Each agent acts greedily on its own observation and GRU
 state (eq. (27)); each episode is recorded as a plan and scored by `env.evaluate_plan`.
 Decision latency is the median time of one agent's step (batch 1, one CPU thread) and of a
 whole team's slot (every agent's step, one after another).
@@ -22,15 +22,16 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from cli import ArgumentParser, run_cli
 from env import Metrics, Plan, Scenario, UplinkEnv, evaluate_plan, load_scenario
-from env.cli import ArgumentParser, run_cli
 from env.scenario import from_dict
 from marl.checkpoint import CheckpointError, load_checkpoint
 from marl.config import TrainConfig
-from marl.deploy import NumpyAgent, NumpyRule
+from marl.deploy import NumpyAgent
+from marl.inputs import AgentInputs, effective_inputs
 from marl.learner import build_agents
-from marl.rollout import Actor, Team, make_env, run_episodes
-from marl.teacher import LocalGreedyTeacher
+from marl.rollout import Actor, RuleActor, Team, run_episodes
+from policies.local_rule import LocalRule
 
 
 @dataclasses.dataclass
@@ -44,7 +45,7 @@ class Policy:
     """the training budget it took: episodes, updates, wall_s (seconds)"""
 
     def make_env(self, scenario: Scenario, num_envs: int) -> UplinkEnv:
-        return make_env(self.config, scenario, num_envs)
+        return UplinkEnv(scenario, num_envs, self.config.run.scheme)
 
 
 def load_policy(path: str | Path) -> Policy:
@@ -52,12 +53,15 @@ def load_policy(path: str | Path) -> Policy:
     try:
         config = TrainConfig.from_dict(data["config"])
         trained_on = from_dict(data["scenario"])
-        agents = build_agents(make_env(config, trained_on, 1), config)
+        env = UplinkEnv(trained_on, 1, config.run.scheme)
+        inputs = AgentInputs(env, effective_inputs(config))
+        agents = build_agents(inputs, env.layout, config.learner.hidden)
         agents.load_state_dict(data["agents"])
-    except (KeyError, RuntimeError, TypeError) as exc:
+    except (KeyError, RuntimeError, TypeError, ValueError) as exc:
         raise CheckpointError(f"{path}: checkpoint content does not fit ({exc})") from None
     agents.eval()
-    return Policy(Team(agents), config, trained_on, dict(data.get("counters", {})))
+    team = Team(agents, inputs.inputs)
+    return Policy(team, config, trained_on, dict(data.get("counters", {})))
 
 
 def check_compatible(policy: Policy, scenario: Scenario) -> None:
@@ -84,11 +88,11 @@ def rollout_plans(
 def local_rule_plans(
     scenario: Scenario, seeds: Sequence[int], sense_range: float | None = None
 ) -> list[tuple[Scenario, Plan, Metrics]]:
-    """The local greedy rule (TAPC) on the layouts of `seeds`, observing with `sense_range`
+    """The local rule (TAPC) on the layouts of `seeds`, observing with `sense_range`
     (default: the scenario's); physics and scoring stay the scenario's."""
     sensing = scenario if sense_range is None else scenario.replace(sense_range=sense_range)
     env = UplinkEnv(sensing, num_envs=len(seeds), scheme="tapc")
-    return play_layouts(env, LocalGreedyTeacher(env), scenario, seeds)
+    return play_layouts(env, RuleActor(env), scenario, seeds)
 
 
 def play_layouts(
@@ -97,14 +101,7 @@ def play_layouts(
     """`team` plays one episode of `env` (built with len(seeds) envs) on each seed's layout;
     each plan is scored against the seed's scenario."""
     scenarios = [scenario.replace(seed=s) for s in seeds]
-    layouts = [s.layout() for s in scenarios]
-    run_episodes(
-        env,
-        team,
-        seed=0,
-        uav_start=np.stack([lay[0] for lay in layouts]),
-        user_xy=np.stack([lay[1] for lay in layouts]),
-    )
+    run_episodes(env, team, seed=list(seeds))
     out = []
     for b, sc in enumerate(scenarios):
         plan = env.plan(b)
@@ -126,47 +123,38 @@ def _median_us(step, repeats: int) -> float:
 def decision_latency(policy: Policy, scenario: Scenario, repeats: int = 300) -> dict[str, float]:
     """Median microseconds of one agent's decision (batch 1, one CPU thread) and of a whole
     team's slot (every agent's decision, one after another), for the torch networks and for
-    the numpy executor a deployed agent would run (`marl.deploy`). A policy trained with
-    `obs_advice` also runs the local greedy rule on board (torch, or `marl.deploy.NumpyRule`
-    beside the numpy executor): its time is included."""
+    the numpy executor a deployed agent would run (`marl.deploy`). A policy advised by the
+    local rule also runs the rule on board (numpy, in both): its time is included."""
     env = policy.make_env(scenario, 1)
-    rule = env.local_rule if policy.config.obs_advice else None
     out = env.reset(seed=0)
-    obs = {"uav": out.uav_obs[0], "user": out.user_obs[0]}
+    obs, _ = AgentInputs(env, policy.team.inputs).observe(out)
+    rule = LocalRule(env.scenario, env.scheme) if policy.team.inputs.rule_advice else None
+    raw = {"uav": out.uav_obs[0].numpy(), "user": out.user_obs[0].numpy()}
     agents = list(policy.team.agents.items())
     deployed = {kind: NumpyAgent(net) for kind, net in agents}
+    obs = {kind: obs[kind][0] for kind, _ in agents}
     obs_np = {kind: obs[kind].numpy() for kind, _ in agents}
 
-    def torch_advice(kind: str, i: int):
-        """The advice feature's cost: the rule on the agent's own observation and memory."""
-        x = obs[kind][i : i + 1]
+    def advice(kind: str, i: int):
+        """The advice input's cost: the rule on the agent's own observation and memory."""
         if rule is None:
             return lambda: None
+        x = raw[kind][i]
         if kind == "uav":
-            last, memory = torch.full((1,), -1), rule.initial_memory((1,))
+            memory, last = rule.initial_memory(), np.array(-1)
             return lambda: rule.uav_actions(x, last, memory)
         return lambda: rule.user_actions(x)
 
-    def numpy_advice(kind: str, i: int):
-        x = obs_np[kind][i]
-        if rule is None:
-            return lambda: None
-        on_board = NumpyRule(rule)
-        if kind == "uav":
-            memory = on_board.initial_memory()
-            return lambda: on_board.uav_action(x, -1, memory)
-        return lambda: on_board.user_action(x)
-
     def torch_step(kind: str, i: int):
-        net, advice = policy.team.agents[kind], torch_advice(kind, i)
+        net, advise = policy.team.agents[kind], advice(kind, i)
         return lambda: (
-            advice(),
+            advise(),
             net.step(obs[kind][i : i + 1], net.initial_state(1))[0].argmax(-1),
         )
 
     def numpy_step(kind: str, i: int):
-        agent, advice = deployed[kind], numpy_advice(kind, i)
-        return lambda: (advice(), agent.act(obs_np[kind][i], agent.initial_state()))
+        agent, advise = deployed[kind], advice(kind, i)
+        return lambda: (advise(), agent.act(obs_np[kind][i], agent.initial_state()))
 
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
@@ -211,7 +199,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     source.add_argument(
         "--local-rule",
         action="store_true",
-        help="play the local greedy rule (env.local_rule, TAPC) instead of a checkpoint",
+        help="play the local rule (policies.local_rule, TAPC) instead of a checkpoint",
     )
     parser.add_argument("--scenario", default="scenarios/paper.yaml")
     parser.add_argument("--episodes", type=int, default=20)
@@ -233,7 +221,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         policy = load_policy(args.checkpoint)
         results = rollout_plans(policy, scenario, seeds)
         report.update(summarize(results), checkpoint=args.checkpoint)
-        report.update(algo=policy.config.algo, scheme=policy.config.scheme)
+        report.update(algo=policy.config.run.algo, scheme=policy.config.run.scheme)
         report["latency"] = decision_latency(policy, scenario)
     report["seeds"] = [seeds[0], seeds[-1]]
     if args.save_plans:

@@ -4,6 +4,7 @@ Loss (eq. (26), squared as in PyMARL): sum over groups g and filled slots of
 (Q_g(s_t, a_t) - y_t^g)^2 / (filled slots x groups), with y_t^g = r_t + gamma Q_g^-(s_{t+1},
 a*_{t+1}) (double-Q: a* is the online networks' greedy action, valued by the targets), the
 final slot terminal, or TD(lambda) targets when `td_lambda` > 0.
+The learner's settings are `marl.config.LearnerConfig`.
 """
 
 from __future__ import annotations
@@ -13,14 +14,16 @@ import copy
 import torch
 from torch import nn
 
+from env.schemes import ActionLayout
 from marl.buffer import EpisodeBatch
-from marl.config import TrainConfig
+from marl.config import LearnerConfig
+from marl.inputs import AgentInputs
 from marl.mixers import GroupQMixer, IndependentMixer, QMixer, VDNMixer
 from marl.networks import AgentQNetwork
 
 
 def build_mixer(
-    algo: str, group_sizes: list[int], state_dim: int, config: TrainConfig
+    algo: str, group_sizes: list[int], state_dim: int, config: LearnerConfig
 ) -> nn.Module:
     """The mixer that defines each algorithm of the family."""
     n = sum(group_sizes)
@@ -46,36 +49,6 @@ def agent_q_values(agents: nn.ModuleDict, obs: dict[str, torch.Tensor]) -> dict[
     return out
 
 
-def demonstration_margin_loss(
-    q: dict[str, torch.Tensor],
-    batch: EpisodeBatch,
-    rows: int,
-    margin: float,
-) -> tuple[torch.Tensor, float]:
-    """DQfD's supervised loss (Hester et al. 2018, eq. (2)) on each agent's own Q-values:
-    mean over the demonstrated agent-slots of max_a [Q_i(o, a) + l (a != a_E)] - Q_i(o, a_E).
-
-    q [B, T+1, N, A] per type; the first `rows` episodes of `batch` carry the demonstrator's
-    actions a_E: `batch.expert` when it holds labels, else the actions played.
-    Returns the loss and the share of agent-slots whose greedy action is the demonstrated one.
-    """
-    labels = batch.expert if batch.expert is not None else batch.actions
-    total, agree, count = 0.0, 0.0, 0.0
-    filled = batch.filled[:rows].unsqueeze(-1)  # [D, T, 1]
-    for kind, values in q.items():
-        qk = values[:rows, :-1]
-        expert = labels[kind][:rows].unsqueeze(-1)
-        avail = batch.avail[kind][:rows, :-1]
-        penalty = torch.full_like(qk, margin).scatter(-1, expert, 0.0)
-        best = (qk + penalty).masked_fill(~avail, -torch.inf).amax(-1)
-        gap = (best - qk.gather(-1, expert).squeeze(-1)) * filled
-        total = total + gap.sum()
-        matches = qk.detach().masked_fill(~avail, -torch.inf).argmax(-1) == expert.squeeze(-1)
-        agree += float((matches * filled).sum())
-        count += float(filled.sum()) * qk.shape[2]
-    return total / count, agree / count
-
-
 def td_lambda_targets(
     reward: torch.Tensor, next_value: torch.Tensor, terminal: torch.Tensor, gamma: float, lam: float
 ) -> torch.Tensor:
@@ -95,7 +68,7 @@ def td_lambda_targets(
 class ValueDecompositionLearner:
     """Online and target agent networks and mixer, Adam, double-Q TD updates."""
 
-    def __init__(self, agents: nn.ModuleDict, mixer: nn.Module, config: TrainConfig) -> None:
+    def __init__(self, agents: nn.ModuleDict, mixer: nn.Module, config: LearnerConfig) -> None:
         self.agents = agents
         self.mixer = mixer
         self.config = config
@@ -109,11 +82,8 @@ class ValueDecompositionLearner:
         self.target_agents.load_state_dict(self.agents.state_dict())
         self.target_mixer.load_state_dict(self.mixer.state_dict())
 
-    def loss(
-        self, batch: EpisodeBatch, demo_rows: int = 0, demo_weight: float | None = None
-    ) -> tuple[torch.Tensor, dict[str, float]]:
-        """The TD loss on the whole batch, plus `demo_weight` (default: the config's) times
-        the demonstration loss on its first `demo_rows` episodes, which carry labels."""
+    def loss(self, batch: EpisodeBatch) -> tuple[torch.Tensor, dict[str, float]]:
+        """The TD loss of eq. (26) on the batch's filled slots."""
         cfg = self.config
         kinds = list(self.agents)
         q = agent_q_values(self.agents, batch.obs)
@@ -152,12 +122,6 @@ class ValueDecompositionLearner:
             "target_mean": float((targets * mask).sum() / mask.sum()),
             "td_abs_mean": float(td.detach().abs().sum() / mask.sum()),
         }
-        if demo_rows:
-            margin_loss, agreement = demonstration_margin_loss(q, batch, demo_rows, cfg.demo_margin)
-            weight = cfg.demo_weight if demo_weight is None else demo_weight
-            loss = loss + weight * margin_loss
-            info["demo_margin_loss"] = float(margin_loss.detach())
-            info["demo_agreement"] = agreement
         return loss, info
 
     def state_dict(self) -> dict:
@@ -178,10 +142,8 @@ class ValueDecompositionLearner:
         self.optimizer.load_state_dict(data["optimizer"])
         self.updates = int(data["updates"])
 
-    def train_step(
-        self, batch: EpisodeBatch, demo_rows: int = 0, demo_weight: float | None = None
-    ) -> dict[str, float]:
-        loss, info = self.loss(batch, demo_rows, demo_weight)
+    def train_step(self, batch: EpisodeBatch) -> dict[str, float]:
+        loss, info = self.loss(batch)
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         grad_norm = torch.nn.utils.clip_grad_norm_(self.params, self.config.grad_clip)
@@ -190,9 +152,10 @@ class ValueDecompositionLearner:
         return {"loss": float(loss.detach()), "grad_norm": float(grad_norm), **info}
 
 
-def build_agents(env, config: TrainConfig) -> nn.ModuleDict:
-    """One Q-network per agent type present in the scheme (TC has no GU agents)."""
-    nets = {"uav": AgentQNetwork(env.uav_obs_dim, env.layout.num_uav_actions, config.hidden)}
-    if env.num_user_agents:
-        nets["user"] = AgentQNetwork(env.user_obs_dim, env.layout.num_user_actions, config.hidden)
+def build_agents(inputs: AgentInputs, layout: ActionLayout, hidden: int) -> nn.ModuleDict:
+    """One Q-network per agent type present in the scheme (TC has no GU agents), sized for
+    the agents' inputs."""
+    nets = {"uav": AgentQNetwork(inputs.uav_dim, layout.num_uav_actions, hidden)}
+    if layout.user_agents:
+        nets["user"] = AgentQNetwork(inputs.user_dim, layout.num_user_actions, hidden)
     return nn.ModuleDict(nets)

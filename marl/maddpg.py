@@ -19,7 +19,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from marl.buffer import EpisodeBatch
-from marl.config import TrainConfig
+from marl.config import LearnerConfig
 from marl.learner import agent_q_values
 
 
@@ -63,7 +63,7 @@ class MADDPGLearner:
         agents: nn.ModuleDict,
         state_dim: int,
         counts: dict[str, int],
-        config: TrainConfig,
+        config: LearnerConfig,
         tau: float = 0.01,
     ) -> None:
         self.agents, self.config, self.tau = agents, config, tau

@@ -10,37 +10,15 @@ from __future__ import annotations
 
 from typing import Any, Protocol
 
+import numpy as np
 import torch
 from torch import nn
 
-from env import Scenario, UplinkEnv
+from env import Split, UplinkEnv
 from marl.buffer import EpisodeBatch
-from marl.config import TrainConfig
-
-# Evaluation layouts come from this seed range, which training's collection seeds never reach.
-EVAL_SEED = 2**62
-
-
-def make_env(config: TrainConfig, scenario: Scenario, num_envs: int) -> UplinkEnv:
-    """The batched env a policy of `config` plays: its scheme and observation options."""
-    return UplinkEnv(
-        scenario,
-        num_envs=num_envs,
-        scheme=config.scheme,
-        device=config.device,
-        obs_agent_id=config.agent_ids,
-        obs_time=config.obs_time,
-        obs_last_action=config.obs_last_action,
-        obs_advice=config.obs_advice,
-        obs_relative_scale=config.obs_relative_scale,
-    )
-
-
-def observations(out) -> dict[str, torch.Tensor]:
-    obs = {"uav": out.uav_obs}
-    if out.user_obs.shape[1]:
-        obs["user"] = out.user_obs
-    return obs
+from marl.config import InputConfig
+from marl.inputs import AgentInputs
+from policies.local_rule import LocalRule
 
 
 def availability(out) -> dict[str, torch.Tensor]:
@@ -66,9 +44,11 @@ def explore(
 
 
 class Actor(Protocol):
-    """What plays episodes: the learned `Team` or a hand-written rule (`marl.teacher`)."""
+    """What plays episodes: the learned `Team` or the hand-written `RuleActor`."""
 
     kinds: tuple[str, ...]
+    inputs: InputConfig
+    """what the actor adds to each agent's observation (`marl.inputs`)"""
 
     def initial_state(self, batch: int, counts: dict[str, int]) -> dict[str, Any]:
         """Whatever the actor carries from slot to slot (GRU states, a rule's memory)."""
@@ -87,8 +67,9 @@ class Actor(Protocol):
 class Team:
     """The deployed policy: per-type Q-networks acting greedily (eq. (27)) or epsilon-greedily."""
 
-    def __init__(self, agents: nn.ModuleDict) -> None:
+    def __init__(self, agents: nn.ModuleDict, inputs: InputConfig) -> None:
         self.agents = agents
+        self.inputs = inputs
         self.kinds = tuple(agents)
 
     def initial_state(self, batch: int, counts: dict[str, int]) -> dict[str, torch.Tensor]:
@@ -113,40 +94,78 @@ class Team:
         return actions, new_hidden
 
 
+class RuleActor:
+    """The local rule (`policies.local_rule`) played as a policy on each agent's own
+    observation, a UAV's last move and its memory of its own past observations."""
+
+    inputs = InputConfig()  # the bare observations
+
+    def __init__(self, env: UplinkEnv) -> None:
+        self.rule = LocalRule(env.scenario, env.scheme)
+        self.kinds = ("uav", "user") if env.num_user_agents else ("uav",)
+
+    def initial_state(self, batch: int, counts: dict[str, int]) -> dict[str, Any]:
+        """Each UAV's last move (-1 = none yet) and its empty memory."""
+        shape = (batch, counts["uav"])
+        return {"uav": np.full(shape, -1), "memory": self.rule.initial_memory(shape)}
+
+    def act(
+        self,
+        obs: dict[str, torch.Tensor],
+        avail: dict[str, torch.Tensor],
+        hidden: dict[str, Any],
+        epsilon: float = 0.0,
+        generator: torch.Generator | None = None,
+    ) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
+        device = obs["uav"].device
+        uav, memory = self.rule.uav_actions(
+            obs["uav"].cpu().numpy(), hidden["uav"], hidden["memory"]
+        )
+        actions = {
+            "uav": explore(torch.from_numpy(uav).to(device), avail["uav"], epsilon, generator)
+        }
+        if "user" in self.kinds:
+            user = torch.from_numpy(self.rule.user_actions(obs["user"].cpu().numpy()))
+            actions["user"] = explore(user.to(device), avail["user"], epsilon, generator)
+        return actions, {"uav": actions["uav"].cpu().numpy(), "memory": memory}
+
+
 def run_episodes(
     env: UplinkEnv,
     team: Actor,
-    seed: int,
+    seed: int | list[int] | None,
+    split: Split | str = Split.EVAL,
     epsilon=lambda t: 0.0,
     generator: torch.Generator | None = None,
     uav_start=None,
     user_xy=None,
 ) -> EpisodeBatch:
-    """Play env.num_envs whole episodes; epsilon(t) gives the exploration rate at slot t."""
+    """Play env.num_envs whole episodes on the layouts of `seed` (`UplinkEnv.reset`);
+    epsilon(t) gives the exploration rate at slot t."""
     horizon, b = env.scenario.horizon, env.num_envs
-    out = env.reset(seed=seed, uav_start=uav_start, user_xy=user_xy)
+    out = env.reset(seed=seed, split=split, uav_start=uav_start, user_xy=user_xy)
+    inputs = AgentInputs(env, team.inputs)
     counts = {"uav": env.num_uavs, "user": env.num_user_agents}
     hidden = team.initial_state(b, counts)
     obs_seq = {k: [] for k in team.kinds}
     avail_seq = {k: [] for k in team.kinds}
     act_seq = {k: [] for k in team.kinds}
     states, rewards = [], []
-    for t in range(horizon):
-        obs, avail = observations(out), availability(out)
+    for t in range(horizon + 1):
+        obs, state = inputs.observe(out)
+        avail = availability(out)
         for k in team.kinds:
             obs_seq[k].append(obs[k])
             avail_seq[k].append(avail[k])
-        states.append(out.state)
+        states.append(state)
+        if t == horizon:
+            break
         actions, hidden = team.act(obs, avail, hidden, epsilon(t), generator)
         for k in team.kinds:
             act_seq[k].append(actions[k])
+        inputs.played(actions["uav"])
         out = env.step(actions["uav"], actions.get("user"))
         rewards.append(out.reward)
-    obs, avail = observations(out), availability(out)
-    for k in team.kinds:
-        obs_seq[k].append(obs[k])
-        avail_seq[k].append(avail[k])
-    states.append(out.state)
     return EpisodeBatch(
         obs={k: torch.stack(v, 1) for k, v in obs_seq.items()},
         avail={k: torch.stack(v, 1) for k, v in avail_seq.items()},

@@ -2,14 +2,11 @@
 --algo hc_qmix --scheme tapc [--episodes N | --minutes M] [--num-envs K] [--seed S]
 [--run-dir runs/NAME] [--resume] [--device cpu|cuda]` and every field of `TrainConfig`.
 
-Writes `checkpoint.pt` (atomically, every few minutes, at the end and on SIGINT/SIGTERM),
+Episodes are played on layouts of the training stream (`env.layouts`), snapshots scored on
+the validation stream, so no layout any evaluation names is ever trained on. Writes
+`checkpoint.pt` (atomically, every few minutes, at the end and on SIGINT/SIGTERM),
 TensorBoard scalars (`charts/`, `losses/`) and `metrics.csv` into the run directory.
 The replay buffer is not checkpointed: a resumed run refills it before updating again.
-With `--demo-episodes N` the run first plays N episodes of `marl.teacher`'s local greedy
-policy into a second buffer that it keeps throughout (replayed the same on resume), optionally
-pretrains on them alone, then fills `--demo-batch` episodes of every batch from it and adds
-DQfD's margin loss on them; `--demo-relabel` puts the teacher's labels on the agents' own
-episodes as well (DAgger) and `--demo-anneal-episodes` fades the margin loss out.
 """
 
 from __future__ import annotations
@@ -32,8 +29,8 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from env import UplinkEnv, load_scenario
-from env.cli import ArgumentParser, run_cli
+from cli import ArgumentParser, run_cli
+from env import Split, UplinkEnv, load_scenario
 from env.scenario import to_dict
 from marl.buffer import EpisodeBuffer
 from marl.checkpoint import (
@@ -43,11 +40,11 @@ from marl.checkpoint import (
     save_checkpoint,
     set_rng_state,
 )
-from marl.config import TrainConfig
+from marl.config import GROUPS, TrainConfig
+from marl.inputs import AgentInputs, effective_inputs
 from marl.learner import ValueDecompositionLearner, build_agents, build_mixer
 from marl.maddpg import MADDPGLearner
-from marl.rollout import EVAL_SEED, Team, make_env, run_episodes
-from marl.teacher import LocalGreedyTeacher
+from marl.rollout import Team, run_episodes
 
 CSV_FIELDS = (
     "episodes",
@@ -61,15 +58,17 @@ CSV_FIELDS = (
 )
 
 
-def build_learner(config: TrainConfig, env: UplinkEnv):
+def build_learner(config: TrainConfig, env: UplinkEnv, inputs: AgentInputs):
     """The algorithm's learner: the value-decomposition family with its mixer, or MADDPG."""
-    agents = build_agents(env, config)
-    if config.algo == "maddpg":
+    agents = build_agents(inputs, env.layout, config.learner.hidden)
+    if config.run.algo == "maddpg":
         counts = {"uav": env.num_uavs, "user": env.num_user_agents}
-        return MADDPGLearner(agents, env.state_dim, {k: counts[k] for k in agents}, config)
+        return MADDPGLearner(
+            agents, inputs.state_dim, {k: counts[k] for k in agents}, config.learner
+        )
     groups = [env.num_uavs, env.num_user_agents]
-    mixer = build_mixer(config.algo, groups, env.state_dim, config)
-    return ValueDecompositionLearner(agents, mixer, config)
+    mixer = build_mixer(config.run.algo, groups, inputs.state_dim, config.learner)
+    return ValueDecompositionLearner(agents, mixer, config.learner)
 
 
 class Trainer:
@@ -77,36 +76,28 @@ class Trainer:
 
     def __init__(self, config: TrainConfig) -> None:
         self.config = config
-        if config.threads:
-            torch.set_num_threads(config.threads)
-        self.scenario = load_scenario(config.scenario)
-        random.seed(config.seed)
-        np.random.seed(config.seed % 2**32)
-        torch.manual_seed(config.seed)
-        self.env = make_env(config, self.scenario, config.num_envs)
-        self.eval_env = make_env(config, self.scenario, config.eval_episodes)
-        self.learner = build_learner(config, self.env)
-        self.team = Team(self.learner.agents)
-        shapes = {"uav": (self.env.num_uavs, self.env.uav_obs_dim, self.env.layout.num_uav_actions)}
+        run, learn = config.run, config.learner
+        if run.threads:
+            torch.set_num_threads(run.threads)
+        self.scenario = load_scenario(run.scenario)
+        random.seed(run.seed)
+        np.random.seed(run.seed)
+        torch.manual_seed(run.seed)
+        self.env = UplinkEnv(self.scenario, run.num_envs, run.scheme, device=run.device)
+        self.eval_env = UplinkEnv(self.scenario, run.eval_episodes, run.scheme, device=run.device)
+        inputs = AgentInputs(self.env, effective_inputs(config))
+        self.learner = build_learner(config, self.env, inputs)
+        self.team = Team(self.learner.agents, inputs.inputs)
+        layout = self.env.layout
+        shapes = {"uav": (self.env.num_uavs, inputs.uav_dim, layout.num_uav_actions)}
         if self.env.num_user_agents:
-            shapes["user"] = (
-                self.env.num_user_agents,
-                self.env.user_obs_dim,
-                self.env.layout.num_user_actions,
-            )
-        horizon, labels = self.scenario.horizon, config.demo_relabel
+            shapes["user"] = (self.env.num_user_agents, inputs.user_dim, layout.num_user_actions)
         self.buffer = EpisodeBuffer(
-            config.buffer_episodes, horizon, shapes, self.env.state_dim, expert=labels
+            learn.buffer_episodes, self.scenario.horizon, shapes, inputs.state_dim
         )
-        self.teacher = LocalGreedyTeacher(self.env) if config.demo_episodes else None
-        # Episodes of each batch from the agents' own buffer (the rest are demonstrations).
-        self.own_batch = config.batch_episodes - (config.demo_batch if config.demo_episodes else 0)
-        self.demos = (
-            EpisodeBuffer(config.demo_episodes, horizon, shapes, self.env.state_dim, labels)
-            if config.demo_episodes
-            else None
-        )
-        self.generator = torch.Generator().manual_seed(config.seed)
+        # The run's training layouts: seeds seed * 2^32 + episode of the training stream.
+        self.layout_base = run.seed * 2**32
+        self.generator = torch.Generator().manual_seed(run.seed)
         self.counters = {
             "episodes": 0,
             "slots": 0,
@@ -115,14 +106,14 @@ class Trainer:
             "last_eval_episode": 0,
             "wall_s": 0.0,
         }
-        self.evaluations: list[list[float]] = []  # [episodes, eval Gamma_f]
+        self.evaluations: list[list[float]] = []  # [episodes, validation Gamma_f]
         self.stop_requested = False
 
     # ----------------------------------------------------------------- schedule
     def epsilon(self, slots: int) -> float:
-        cfg = self.config
-        frac = min(slots / max(cfg.epsilon_anneal_slots, 1), 1.0)
-        return cfg.epsilon_start + frac * (cfg.epsilon_end - cfg.epsilon_start)
+        learn = self.config.learner
+        frac = min(slots / max(learn.epsilon_anneal_slots, 1), 1.0)
+        return learn.epsilon_start + frac * (learn.epsilon_end - learn.epsilon_start)
 
     # ----------------------------------------------------------------- checkpoints
     def state_dict(self) -> dict[str, Any]:
@@ -148,7 +139,7 @@ class Trainer:
 
     @property
     def checkpoint_path(self) -> Path:
-        return Path(self.config.run_dir) / "checkpoint.pt"
+        return Path(self.config.run.run_dir) / "checkpoint.pt"
 
     def save(self) -> None:
         save_checkpoint(self.checkpoint_path, self.state_dict())
@@ -156,102 +147,47 @@ class Trainer:
     # ----------------------------------------------------------------- steps
     def collect(self) -> float:
         """Play num_envs episodes, store them; returns their mean Gamma_f (Gbit)."""
-        k = self.config.num_envs
+        k = self.config.run.num_envs
         base_slots = self.counters["slots"]
-        seed = self.config.seed * 10**9 + self.counters["collections"]
         batch = run_episodes(
             self.env,
             self.team,
-            seed=seed,
+            seed=self.layout_base + self.counters["episodes"],
+            split=Split.TRAIN,
             epsilon=lambda t: self.epsilon(base_slots + t * k),
             generator=self.generator,
         )
-        if self.config.demo_relabel:
-            batch.expert = self.teacher.label(batch)
         self.buffer.add(batch)
         self.counters["collections"] += 1
         self.counters["episodes"] += k
         self.counters["slots"] += k * self.scenario.horizon
         return float(self.env.fairness_weighted.mean()) / 1e9
 
-    def collect_demonstrations(self) -> float:
-        """Fill the demonstration buffer with teacher episodes; returns their mean Gamma_f.
-
-        Their layouts come from a seed range that training's collections never reach
-        (collection c uses seed * 1e9 + c), so they are replayed identically on resume."""
-        cfg, values = self.config, []
-        for i in range(math.ceil(cfg.demo_episodes / cfg.num_envs)):
-            batch = run_episodes(self.env, self.teacher, seed=cfg.seed * 10**9 + 5 * 10**8 + i)
-            batch.expert = batch.actions if cfg.demo_relabel else None
-            self.demos.add(batch)
-            values.append(float(self.env.fairness_weighted.mean()) / 1e9)
-        return float(np.mean(values))
-
-    def sample(self) -> tuple[Any, int]:
-        """A training batch and how many of its first episodes carry the teacher's labels:
-        the demonstrations, and with `demo_relabel` the agents' own episodes too."""
-        cfg = self.config
-        if self.demos is None:
-            return self.buffer.sample(cfg.batch_episodes, self.generator), 0
-        own = self.buffer.sample(self.own_batch, self.generator)
-        demos = self.demos.sample(cfg.demo_batch, self.generator)
-        labelled = cfg.batch_episodes if cfg.demo_relabel else cfg.demo_batch
-        return type(own).cat([demos, own]), labelled
-
-    def demo_weight(self) -> float:
-        """The demonstration loss weight now: constant, or annealed to 0 over episodes."""
-        cfg = self.config
-        if not cfg.demo_anneal_episodes:
-            return cfg.demo_weight
-        return cfg.demo_weight * max(
-            0.0, 1.0 - self.counters["episodes"] / cfg.demo_anneal_episodes
-        )
-
-    @property
-    def updates_per_target_copy(self) -> int:
-        """The main loop's cadence of target copies, counted in updates."""
-        cfg = self.config
-        copies = cfg.target_update_episodes / cfg.num_envs
-        return max(1, round(copies * cfg.updates_per_collection))
-
-    def pretrain(self, log, writer) -> None:
-        """Updates on the demonstrations alone (DQfD's pre-training phase)."""
-        cfg = self.config
-        for i in tqdm(range(cfg.demo_pretrain_updates), desc="pretrain", disable=None):
-            batch = self.demos.sample(cfg.batch_episodes, self.generator)
-            info = self.learner.train_step(batch.to(cfg.device), demo_rows=cfg.batch_episodes)
-            if (i + 1) % self.updates_per_target_copy == 0:
-                self.learner.update_targets()
-            if (i + 1) % 50 == 0 or i + 1 == cfg.demo_pretrain_updates:
-                writer.add_scalar("losses/demo_agreement", info["demo_agreement"], i + 1)
-                log.writerow({"episodes": 0, "slots": 0, "updates": i + 1, "loss": info["loss"]})
-        self.learner.update_targets()
-
     def evaluate(self) -> float:
-        """Greedy distributed execution on the fixed evaluation seeds; mean Gamma_f (Gbit)."""
-        run_episodes(self.eval_env, self.team, seed=EVAL_SEED)
+        """Greedy distributed execution on the validation layouts; mean Gamma_f (Gbit)."""
+        run_episodes(self.eval_env, self.team, seed=0, split=Split.VALIDATION)
         return float(self.eval_env.fairness_weighted.mean()) / 1e9
 
     def finished(self, start: float) -> bool:
-        cfg = self.config
+        run = self.config.run
         if self.stop_requested:
             return True
-        if cfg.episodes is not None and self.counters["episodes"] >= cfg.episodes:
+        if run.episodes is not None and self.counters["episodes"] >= run.episodes:
             return True
         elapsed = self.counters["wall_s"] + time.perf_counter() - start
-        return cfg.minutes is not None and elapsed >= cfg.minutes * 60
+        return run.minutes is not None and elapsed >= run.minutes * 60
 
     def run(self) -> dict[str, Any]:
-        cfg = self.config
-        run_dir = Path(cfg.run_dir)
+        run, learn = self.config.run, self.config.learner
+        run_dir = Path(run.run_dir)
         run_dir.mkdir(parents=True, exist_ok=True)
-        if cfg.resume:
+        if run.resume:
             self.load_state_dict(load_checkpoint(self.checkpoint_path))
         from torch.utils.tensorboard import SummaryWriter
 
         writer = SummaryWriter(str(run_dir / "tb"))
         csv_path = run_dir / "metrics.csv"
-        new_csv = not csv_path.exists() or not cfg.resume
+        new_csv = not csv_path.exists() or not run.resume
         csv_file = open(csv_path, "w" if new_csv else "a", newline="")
         log = csv.DictWriter(csv_file, CSV_FIELDS)
         if new_csv:
@@ -265,37 +201,21 @@ class Trainer:
             signal.signal(s, request_stop)
         start = time.perf_counter()
         last_save = start
-        bar = tqdm(total=cfg.episodes, initial=self.counters["episodes"], unit="ep", disable=None)
+        bar = tqdm(total=run.episodes, initial=self.counters["episodes"], unit="ep", disable=None)
         last_eval = self.evaluations[-1][1] if self.evaluations else math.nan
         try:
-            if self.demos is not None:
-                demo_value = self.collect_demonstrations()
-                bar.write(f"{self.demos.size} demonstrations, mean {demo_value:.1f} Gbit")
-                if self.learner.updates == 0 and cfg.demo_pretrain_updates:
-                    self.pretrain(log, writer)
-                    last_eval = self.evaluate()
-                    self.evaluations.append([0, last_eval])
-                    writer.add_scalar("charts/eval_gamma_f_gbit", last_eval, 0)
-                    log.writerow({"episodes": 0, "eval_gamma_f_gbit": round(last_eval, 4)})
-                    bar.write(f"after pretraining: evaluation {last_eval:.1f} Gbit")
             while not self.finished(start):
                 train_value = self.collect()
                 info = {"loss": math.nan}
-                if self.buffer.size >= self.own_batch:
-                    for _ in range(cfg.updates_per_collection):
-                        batch, demo_rows = self.sample()
-                        batch = batch.to(cfg.device)
-                        # MADDPG (never given demonstrations) takes the batch alone.
-                        step = self.learner.train_step
-                        if demo_rows:
-                            info = step(batch, demo_rows, self.demo_weight())
-                        else:
-                            info = step(batch)
+                if self.buffer.size >= learn.batch_episodes:
+                    for _ in range(learn.updates_per_collection):
+                        batch = self.buffer.sample(learn.batch_episodes, self.generator)
+                        info = self.learner.train_step(batch.to(run.device))
                 episodes = self.counters["episodes"]
-                if episodes - self.counters["last_target_episode"] >= cfg.target_update_episodes:
+                if episodes - self.counters["last_target_episode"] >= learn.target_update_episodes:
                     self.learner.update_targets()
                     self.counters["last_target_episode"] = episodes
-                evaluated = episodes - self.counters["last_eval_episode"] >= cfg.eval_every_episodes
+                evaluated = episodes - self.counters["last_eval_episode"] >= run.eval_every_episodes
                 evaluated = evaluated or self.finished(start)
                 if evaluated:
                     last_eval = self.evaluate()
@@ -310,9 +230,6 @@ class Trainer:
                     writer.add_scalar("losses/td_loss", info["loss"], episodes)
                     writer.add_scalar("losses/grad_norm", info["grad_norm"], episodes)
                     writer.add_scalar("losses/q_taken_mean", info["q_taken_mean"], episodes)
-                    if "demo_agreement" in info:
-                        writer.add_scalar("losses/demo_agreement", info["demo_agreement"], episodes)
-                        writer.add_scalar("charts/demo_weight", self.demo_weight(), episodes)
                 log.writerow(
                     {
                         "episodes": episodes,
@@ -326,11 +243,11 @@ class Trainer:
                     }
                 )
                 csv_file.flush()
-                bar.update(cfg.num_envs)
+                bar.update(run.num_envs)
                 bar.set_postfix(
                     eps=f"{eps:.2f}", eval=f"{last_eval:.1f}", train=f"{train_value:.1f}"
                 )
-                if time.perf_counter() - last_save >= cfg.checkpoint_minutes * 60:
+                if time.perf_counter() - last_save >= run.checkpoint_minutes * 60:
                     self.counters["wall_s"] += time.perf_counter() - start
                     start = last_save = time.perf_counter()
                     self.save()
@@ -351,50 +268,57 @@ class Trainer:
         }
 
 
-def _field_help() -> dict[str, str]:
-    """The docstring under each TrainConfig field, for --help."""
-    tree = ast.parse(inspect.getsource(TrainConfig))
+def _field_help(kind: type) -> dict[str, str]:
+    """The docstring under each field of a config dataclass, for --help."""
+    tree = ast.parse(inspect.getsource(kind))
     body = tree.body[0].body
     out = {}
     for node, nxt in zip(body, body[1:], strict=False):
         if isinstance(node, ast.AnnAssign) and isinstance(nxt, ast.Expr):
             if isinstance(nxt.value, ast.Constant) and isinstance(nxt.value.value, str):
-                out[node.target.id] = nxt.value.value
+                out[node.target.id] = " ".join(nxt.value.value.split())
     return out
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = ArgumentParser(prog="python -m marl.train", description=__doc__.split("\n\n")[0])
-    helps = _field_help()
-    for field in dataclasses.fields(TrainConfig):
-        flag = "--" + field.name.replace("_", "-")
-        default = field.default
-        if isinstance(default, bool):
-            parser.add_argument(
-                flag,
-                action=argparse.BooleanOptionalAction,
-                default=default,
-                help=helps.get(field.name),
+    for group, kind in GROUPS.items():
+        section = parser.add_argument_group(group)
+        helps = _field_help(kind)
+        prefix = "input-" if group == "inputs" else ""
+        for field in dataclasses.fields(kind):
+            flag = "--" + prefix + field.name.replace("_", "-")
+            default = field.default
+            if isinstance(default, bool):
+                section.add_argument(
+                    flag,
+                    dest=field.name,
+                    action=argparse.BooleanOptionalAction,
+                    default=default,
+                    help=helps.get(field.name),
+                )
+                continue
+            kind_of = {"episodes": int, "minutes": float}.get(field.name, type(default))
+            section.add_argument(
+                flag, dest=field.name, type=kind_of, default=default, help=helps.get(field.name)
             )
-            continue
-        kind = {"episodes": int, "minutes": float}.get(field.name, type(default))
-        parser.add_argument(flag, type=kind, default=default, help=helps.get(field.name))
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    config = TrainConfig(**vars(args))
-    if config.episodes is None and config.minutes is None:
+    config = TrainConfig.flat(**vars(args))
+    run = config.run
+    if run.episodes is None and run.minutes is None:
         raise ValueError("give a budget: --episodes N or --minutes M")
-    if config.device.startswith("cuda") and not torch.cuda.is_available():
-        raise ValueError(f"--device: {config.device!r} requested but CUDA is not available")
+    if run.device.startswith("cuda") and not torch.cuda.is_available():
+        raise ValueError(f"--device: {run.device!r} requested but CUDA is not available")
     summary = Trainer(config).run()
     print(
         ("interrupted: " if summary["interrupted"] else "")
         + f"trained {summary['episodes']} episodes, {summary['updates']} updates in "
         f"{summary['wall_s']:.0f} s; last evaluation {summary['eval_gamma_f_gbit']:.2f} Gbit; "
-        f"checkpoint {Path(config.run_dir) / 'checkpoint.pt'}",
+        f"checkpoint {Path(run.run_dir) / 'checkpoint.pt'}",
         file=sys.stderr,
     )
     return 0

@@ -4,7 +4,7 @@ Each heuristic turns a trajectory into a per-slot matching `served` [T,U] (the G
 serves, -1 for none); the solver re-derives it from the current trajectory between BCD rounds.
 
 - `nearest`: each GU asks for the UAV with the largest channel gain; each UAV then serves the
-  strongest GU that asked (SPEC.md item 3).
+  strongest GU that asked (docs/model.md item 3).
 - `pf`: per slot, a maximum-weight matching of GUs to UAVs with weights rate / running average
   (proportional-fair scheduling), so GUs with low throughput so far are favoured.
 - `visit`: GUs are clustered to UAVs once; a UAV with several GUs time-shares them, serving in
@@ -14,39 +14,19 @@ serves, -1 for none); the solver re-derives it from the current trajectory betwe
 from __future__ import annotations
 
 import numpy as np
-from scipy.cluster.vq import kmeans2
 from scipy.optimize import linear_sum_assignment
 
-from env import Scenario, physics
-from solvers.links import gains, route
+from env import Scenario
+from policies.reference import centre_trajectory, channel_gains, nearest_matching, route
 
 ASSOCIATIONS = ("visit", "pf", "nearest")
 
 
 def interference_free_rate(scenario: Scenario, uav_xy: np.ndarray, users: np.ndarray) -> np.ndarray:
     """log2(1 + Pmax g / N) [T,U,M]: the spectral efficiency of each link at full power alone."""
-    return np.log2(1.0 + scenario.p_max * gains(scenario, uav_xy, users) / scenario.noise_power)
-
-
-def cluster_users(scenario: Scenario, uav_start: np.ndarray, users: np.ndarray) -> np.ndarray:
-    """owner [M]: the UAV each GU is clustered to (k-means on GU positions, k = min(U, M),
-    clusters matched to UAVs by the shortest total flight from the starts)."""
-    u, m = len(uav_start), len(users)
-    k = min(u, m)
-    if k == m:
-        centres, labels = users.copy(), np.arange(m)
-    else:
-        centres, labels = kmeans2(users, k, seed=0, minit="++", iter=50)
-        # k-means can empty a cluster; then give each point its nearest remaining centre.
-        used = np.unique(labels)
-        centres = centres[used]
-        labels = np.searchsorted(used, labels)
-        k = len(used)
-    cost = np.linalg.norm(uav_start[:, None, :] - centres[None, :, :], axis=-1)  # [U,k]
-    uav_of_cluster = np.empty(k, dtype=int)
-    rows, cols = linear_sum_assignment(cost)
-    uav_of_cluster[cols] = rows
-    return uav_of_cluster[labels]
+    return np.log2(
+        1.0 + scenario.p_max * channel_gains(scenario, uav_xy, users) / scenario.noise_power
+    )
 
 
 def _running_pf(rate: np.ndarray, choose) -> np.ndarray:
@@ -62,14 +42,6 @@ def _running_pf(rate: np.ndarray, choose) -> np.ndarray:
         mask = served[t] >= 0
         total[served[t][mask]] += rate[t, np.flatnonzero(mask), served[t][mask]]
     return served
-
-
-def nearest_matching(scenario: Scenario, uav_xy: np.ndarray, users: np.ndarray) -> np.ndarray:
-    """Largest-gain association, then the env's strongest-channel scheduling [T,U]."""
-    g = gains(scenario, uav_xy, users)  # [T,U,M]
-    association = g.argmax(axis=1) + 1
-    served = physics.schedule(g, association, np.ones(association.shape))  # [T,U,M]
-    return np.where(served.any(axis=2), served.argmax(axis=2), -1)
 
 
 def pf_matching(scenario: Scenario, uav_xy: np.ndarray, users: np.ndarray) -> np.ndarray:
@@ -135,17 +107,17 @@ def candidate_trajectories(
     over its GUs with a few dwell times. A UAV with one GU flies to it and hovers; one with
     none stays where it starts."""
     t_len, u_len = scenario.horizon, len(uav_start)
-    candidates: dict[str, np.ndarray] = {}
-    for name, dwell in (("centre", None), ("cycle-5", 5), ("cycle-10", 10), ("cycle-20", 20)):
+    candidates = {"centre": centre_trajectory(scenario, uav_start, users, owner)}
+    for dwell in (5, 10, 20):
         xy = np.zeros((t_len, u_len, 2))
         for u in range(u_len):
             mine = users[owner == u]
             if len(mine) == 0:
                 waypoints = uav_start[u][None]
-            elif dwell is None or len(mine) == 1:
+            elif len(mine) == 1:
                 waypoints = mine.mean(axis=0, keepdims=True)
             else:
                 waypoints = mine[visit_order(uav_start[u], mine)]
-            xy[:, u] = route(scenario, uav_start[u], waypoints, dwell or 0, t_len)
-        candidates[name] = xy
+            xy[:, u] = route(scenario, uav_start[u], waypoints, dwell, t_len)
+        candidates[f"cycle-{dwell}"] = xy
     return candidates

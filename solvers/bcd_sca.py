@@ -21,10 +21,10 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
+from cli import ArgumentParser, format_metrics, run_cli
 from env import Metrics, Plan, Scenario, evaluate_plan, load_scenario
-from env.cli import ArgumentParser, run_cli
-from env.evaluate import format_metrics
-from solvers.association import ASSOCIATIONS, candidate_trajectories, cluster_users, matching
+from policies.reference import cluster_users
+from solvers.association import ASSOCIATIONS, candidate_trajectories, matching
 from solvers.bound import upper_bound_gbit
 from solvers.convex import BlockStats
 from solvers.links import LinkPlan, link_rates, project_feasible

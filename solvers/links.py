@@ -1,6 +1,6 @@
 """The solver's view of a plan: a trajectory, a per-slot matching of UAVs to GUs, and powers.
 
-Strongest-channel scheduling (SPEC.md item 3) serves at most one GU per UAV per slot, so any
+Strongest-channel scheduling (docs/model.md item 3) serves at most one GU per UAV per slot, so any
 plan's service pattern is a matching; the solver plans that matching directly. A GU that is
 not matched in a slot is given association 0 and power 0: it requests no service and causes
 no interference.
@@ -14,6 +14,7 @@ import numpy as np
 import torch
 
 from env import Plan, Scenario, physics
+from policies.reference import channel_gains
 
 
 @dataclasses.dataclass
@@ -45,17 +46,11 @@ class LinkPlan:
         return Plan(uav_start, users, self.uav_xy, association, power)
 
 
-def gains(scenario: Scenario, uav_xy: np.ndarray, users: np.ndarray) -> np.ndarray:
-    """Channel gains [T,U,M] of eq. (3) along a trajectory (env.physics, slots as the batch)."""
-    users = np.broadcast_to(users, (uav_xy.shape[0], *users.shape))
-    return physics.channel_gain(uav_xy, users, scenario.height, scenario.rho0)
-
-
 def link_rates(scenario: Scenario, links: LinkPlan, users: np.ndarray) -> np.ndarray:
     """Per-GU rates [T,M] (bit/s) of a link plan, by the env's own scheduling and SINR."""
     association, power = links.association_power(scenario, len(users))
     rates, _ = physics.slot_rates(
-        torch.from_numpy(gains(scenario, links.uav_xy, users)),
+        torch.from_numpy(channel_gains(scenario, links.uav_xy, users)),
         torch.from_numpy(association),
         torch.from_numpy(power),
         scenario.noise_power,
@@ -75,28 +70,4 @@ def project_feasible(scenario: Scenario, uav_xy: np.ndarray, uav_start: np.ndarr
         scale = np.minimum(1.0, limit / np.maximum(length, 1e-300))
         out[t] = np.clip(prev + step * scale, 0.0, scenario.area)
         prev = out[t]
-    return out
-
-
-def route(
-    scenario: Scenario, start: np.ndarray, waypoints: np.ndarray, dwell: int, horizon: int
-) -> np.ndarray:
-    """Positions [T,2] of a UAV that flies straight at speed V to each waypoint in turn,
-    stays `dwell` slots there, and cycles through the waypoints (one waypoint: hover there)."""
-    out = np.zeros((horizon, 2))
-    pos = np.asarray(start, dtype=float).copy()
-    step = scenario.step_length * (1 - 1e-9)
-    k, wait = 0, 0
-    for t in range(horizon):
-        if wait > 0:
-            wait -= 1
-        else:
-            gap = waypoints[k] - pos
-            dist = float(np.linalg.norm(gap))
-            if dist <= step:
-                pos = np.asarray(waypoints[k], dtype=float).copy()
-                k, wait = (k + 1) % len(waypoints), dwell
-            else:
-                pos = pos + gap * (step / dist)
-        out[t] = pos
     return out

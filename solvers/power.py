@@ -21,13 +21,14 @@ import numpy as np
 import scipy.sparse as sp
 
 from env import Scenario
+from policies.reference import channel_gains
 from solvers.convex import BlockStats, solve
-from solvers.links import LinkPlan, gains
+from solvers.links import LinkPlan
 
 
 def scaled_gains(scenario: Scenario, uav_xy: np.ndarray, users: np.ndarray) -> np.ndarray:
     """Pmax g / N [T,U,M]: each link's SNR at full power."""
-    return scenario.p_max * gains(scenario, uav_xy, users) / scenario.noise_power
+    return scenario.p_max * channel_gains(scenario, uav_xy, users) / scenario.noise_power
 
 
 def link_matrix(scenario: Scenario, links: LinkPlan, users: np.ndarray):

@@ -41,4 +41,4 @@ def small_config(tmp_path, **kw) -> TrainConfig:
         run_dir=str(tmp_path / "run"),
     )
     base.update(kw)
-    return TrainConfig(**base)
+    return TrainConfig.flat(**base)

@@ -11,9 +11,9 @@ from nbclient import NotebookClient
 
 from experiments.compare import (
     COLUMNS,
+    RULE,
+    RULE_FULL,
     SOLVER,
-    TEACHER,
-    TEACHER_FULL,
     run_comparison,
     write_outputs,
 )
@@ -50,7 +50,7 @@ def test_compare_cli_on_tiny_with_two_seeds(tiny_checkpoint, tmp_path):
     assert proc.returncode == 0, proc.stderr
     report = json.loads(proc.stdout)
     summary = report["summary"]
-    methods = {SOLVER, TEACHER, TEACHER_FULL, "hc_qmix_tapc_tiny", "hover_centres", "hover_start"}
+    methods = {SOLVER, RULE, RULE_FULL, "hc_qmix_tapc_tiny", "hover_centres", "hover_start"}
     assert set(summary) == methods
     for method in methods:
         for col in COLUMNS:
@@ -60,9 +60,7 @@ def test_compare_cli_on_tiny_with_two_seeds(tiny_checkpoint, tmp_path):
     assert summary[SOLVER]["solver_wall_s"]["mean"] > 0
     assert summary["hc_qmix_tapc_tiny"]["slot_latency_us"] > 0
     assert (
-        summary[TEACHER]["plans_with_violations"]
-        == summary[TEACHER_FULL]["plans_with_violations"]
-        == 0
+        summary[RULE]["plans_with_violations"] == summary[RULE_FULL]["plans_with_violations"] == 0
     )
     assert summary["hc_qmix_tapc_tiny"]["solver_time_over_slot_decision"] > 0
     training = summary["hc_qmix_tapc_tiny"]["training"]

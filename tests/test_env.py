@@ -79,54 +79,42 @@ def test_observations_hide_what_is_out_of_range(tiny):
     )
     env = UplinkEnv(s, num_envs=1, dtype=torch.float64)
     out = env.reset(seed=0)
-    u, m = s.num_uavs, s.num_users
+    lay = env.obs_layout
     obs = out.uav_obs[0, 0]
-    base = 2 + 3 * (u - 1)
-    vis, rel_x = obs[base : base + m], obs[base + m : base + 2 * m]
-    assert vis.tolist() == [1.0, 0.0, 0.0]
-    assert rel_x.tolist() == pytest.approx([100.0 / 600.0, 0.0, 0.0])
-    assert obs[2 : 2 + (u - 1)].tolist() == [0.0]  # the other UAV is far away
+    assert obs[lay.uav["gu_visible"]].tolist() == [1.0, 0.0, 0.0]
+    assert obs[lay.uav["gu_dx"]].tolist() == pytest.approx([100.0 / 600.0, 0.0, 0.0])
+    assert obs[lay.uav["uav_visible"]].tolist() == [0.0]  # the other UAV is far away
     user_obs = out.user_obs[0, 1]  # GU1 sees UAV1 100 m away only
-    vis_u = user_obs[2 + (u + 1) + 1 : 2 + (u + 1) + 1 + u]
-    assert vis_u.tolist() == [0.0, 1.0]
+    assert user_obs[lay.user["uav_visible"]].tolist() == [0.0, 1.0]
+    assert user_obs[lay.user["uav_dy"]].tolist() == pytest.approx([0.0, 100.0 / 600.0])
 
 
-def test_relative_positions_scaled_by_the_sense_range_on_request(tiny):
-    s = tiny.replace(
-        sense_range=150.0,
-        uav_start=[[0.0, 0.0], [100.0, 50.0]],
-        user_positions=[[100.0, 0.0], [600.0, 500.0], [300.0, 300.0]],
-    )
-    area = UplinkEnv(s, dtype=torch.float64).reset(seed=0)
-    sense = UplinkEnv(s, dtype=torch.float64, obs_relative_scale="sense").reset(seed=0)
-    ratio = s.area / s.sense_range
-    u, m = s.num_uavs, s.num_users
-    rel = slice(2 + (u - 1), 2 + 3 * (u - 1))  # the other UAV's relative x and y
-    assert sense.uav_obs[0, 0, rel].tolist() == pytest.approx([100.0 / 150.0, 50.0 / 150.0])
-    base = 2 + 3 * (u - 1) + m  # the GUs' relative x and y
-    assert torch.allclose(
-        sense.uav_obs[..., base : base + 2 * m], area.uav_obs[..., base : base + 2 * m] * ratio
-    )
-    # Own positions and everything else stay as SPEC.md scales them.
-    assert torch.equal(sense.uav_obs[..., :2], area.uav_obs[..., :2])
-    assert torch.equal(sense.state, area.state)
-    with pytest.raises(ValueError, match="obs_relative_scale"):
-        UplinkEnv(s, obs_relative_scale="meters")
-
-
-def test_last_move_appended_on_request(tiny):
-    plain = UplinkEnv(tiny, num_envs=2)
-    env = UplinkEnv(tiny, num_envs=2, obs_last_action=True)
-    assert env.uav_obs_dim == plain.uav_obs_dim + 4
-    out = env.reset(seed=0)
-    assert torch.equal(out.uav_obs[..., -4:], torch.zeros(2, 2, 4))
+def test_every_segment_of_the_layout_holds_what_its_name_says(tiny):
+    env = UplinkEnv(tiny.replace(sense_range=5000.0), num_envs=2, dtype=torch.float64)
+    env.reset(seed=1)
     moves = torch.tensor([[0, 3], [2, 1]])
-    out = env.step(moves, torch.zeros(2, 3, dtype=torch.long))
-    assert torch.equal(out.uav_obs[..., -4:].argmax(-1), moves)
-    assert torch.equal(out.uav_obs[..., -4:].sum(-1), torch.ones(2, 2))
-    plain.reset(seed=0)
-    reference = plain.step(moves, torch.zeros(2, 3, dtype=torch.long))
-    assert torch.equal(out.uav_obs[..., :-4], reference.uav_obs)
+    out = env.step(moves, torch.full((2, 3), 2 * tiny.power_levels - 1))  # UAV 1, full power
+    lay, s = env.obs_layout, env.scenario
+    assert lay.uav.dim == out.uav_obs.shape[-1] and lay.user.dim == out.user_obs.shape[-1]
+    assert lay.state.dim == out.state.shape[-1]
+    uav, user, state = out.uav_obs, out.user_obs, out.state
+    assert torch.allclose(uav[..., lay.uav["own_xy"]], env.uav_xy / s.area)
+    rel = (env.user_xy.unsqueeze(1) - env.uav_xy.unsqueeze(2)) / s.area  # [B,U,M,2]
+    assert torch.allclose(uav[..., lay.uav["gu_dx"]], rel[..., 0])
+    assert torch.allclose(uav[..., lay.uav["gu_dy"]], rel[..., 1])
+    assert torch.allclose(
+        uav[:, 0, lay.uav["uav_dx"]], (env.uav_xy[:, 1:, 0] - env.uav_xy[:, :1, 0]) / s.area
+    )
+    average = env.cumulative / s.throughput_norm
+    assert torch.allclose(uav[:, 1, lay.uav["gu_average"]], average)
+    assert torch.allclose(uav[:, 1, lay.uav["gu_power"]], torch.ones(2, 3, dtype=torch.float64))
+    assert torch.allclose(user[..., lay.user["own_xy"]], env.user_xy / s.area)
+    assert torch.equal(user[..., lay.user["last_association"]].argmax(-1), torch.ones(2, 3).long())
+    assert (env.cumulative > 0).any()
+    assert torch.allclose(user[..., lay.user["uav_dx"]], -rel[..., 0].transpose(1, 2))
+    assert torch.allclose(state[:, lay.state["uav_xy"]], env.uav_xy.flatten(1) / s.area)
+    assert torch.allclose(state[:, lay.state["average"]], average)
+    assert torch.allclose(state[:, lay.state["last_power"]], torch.ones(2, 3, dtype=torch.float64))
 
 
 def test_explicit_layout_is_used(tiny):

@@ -13,8 +13,9 @@ import torch
 from env import Scenario, UplinkEnv
 from marl.buffer import EpisodeBuffer
 from marl.checkpoint import CheckpointError, load_checkpoint
-from marl.config import TrainConfig
+from marl.config import InputConfig, LearnerConfig, TrainConfig
 from marl.evaluate import load_policy, rollout_plans
+from marl.inputs import AgentInputs
 from marl.learner import ValueDecompositionLearner, agent_q_values, build_agents, build_mixer
 from marl.mixers import QMixer, count_mixing_networks
 from marl.rollout import Team, run_episodes
@@ -52,8 +53,12 @@ def test_mixer_is_monotone_in_every_agent_q():
     assert (grad >= 0).all() and (grad > 0).any()
 
 
+def agents_for(env, hidden=16):
+    return build_agents(AgentInputs(env, InputConfig()), env.layout, hidden)
+
+
 def test_hc_qmix_has_one_mixer_and_per_group_qmix_two(tiny):
-    cfg = TrainConfig()
+    cfg = LearnerConfig()
     assert count_mixing_networks(build_mixer("hc_qmix", [2, 3], 20, cfg)) == 1
     assert count_mixing_networks(build_mixer("qmix", [2, 3], 20, cfg)) == 2
     q = torch.randn(2, 4, 5)
@@ -63,7 +68,7 @@ def test_hc_qmix_has_one_mixer_and_per_group_qmix_two(tiny):
 def test_execution_is_decentralized(tiny):
     env = UplinkEnv(tiny, num_envs=1)
     torch.manual_seed(0)
-    team = Team(build_agents(env, TrainConfig(hidden=16)))
+    team = Team(agents_for(env), InputConfig())
     out = env.reset(seed=0)
     obs = {"uav": out.uav_obs, "user": out.user_obs}
     avail = {"uav": out.uav_avail > 0, "user": out.user_avail > 0}
@@ -82,12 +87,12 @@ def test_execution_is_decentralized(tiny):
 
 def make_learner(tiny, **kw):
     env = UplinkEnv(tiny, num_envs=4)
-    cfg = TrainConfig(hidden=16, **kw)
+    cfg = LearnerConfig(hidden=16, **kw)
     torch.manual_seed(0)
-    agents = build_agents(env, cfg)
+    agents = agents_for(env)
     mixer = build_mixer("hc_qmix", [2, 3], env.state_dim, cfg)
     learner = ValueDecompositionLearner(agents, mixer, cfg)
-    batch = run_episodes(env, Team(agents), seed=0, epsilon=lambda t: 1.0)
+    batch = run_episodes(env, Team(agents, InputConfig()), seed=0, epsilon=lambda t: 1.0)
     return learner, batch
 
 
@@ -169,13 +174,13 @@ def test_a_corrupt_checkpoint_is_a_clear_error(tmp_path):
     proc = run_module("marl.evaluate", "--checkpoint", str(bad))
     assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1
     torch.save({"weights": torch.zeros(2)}, tmp_path / "other.pt")
-    with pytest.raises(CheckpointError, match="not a uav-uplink-marl/1 checkpoint"):
+    with pytest.raises(CheckpointError, match="not a uav-uplink-marl/2 checkpoint"):
         load_checkpoint(tmp_path / "other.pt")
 
 
 def test_bad_training_input_is_one_line(tmp_path):
     with pytest.raises(ValueError, match="--algo: unknown value 'qmax'"):
-        TrainConfig(algo="qmax")
+        TrainConfig.flat(algo="qmax")
     proc = run_module("marl.train", "--scenario", "scenarios/tiny.yaml")
     assert proc.returncode == 2 and "give a budget" in proc.stderr
 
@@ -204,16 +209,8 @@ def test_short_training_on_one_uav_one_user_beats_random(tmp_path):
     seeds = list(range(100, 120))
     learned = [m.fairness_weighted_gbit for _, _, m in rollout_plans(policy, scenario, seeds)]
     env = UplinkEnv(scenario, num_envs=len(seeds))
-    layouts = [scenario.replace(seed=s).layout() for s in seeds]
-    run_episodes(
-        env,
-        policy.team,
-        seed=0,
-        epsilon=lambda t: 1.0,
-        generator=torch.Generator().manual_seed(0),
-        uav_start=torch.tensor([lay[0] for lay in layouts]),
-        user_xy=torch.tensor([lay[1] for lay in layouts]),
-    )
+    random_play = dict(epsilon=lambda t: 1.0, generator=torch.Generator().manual_seed(0))
+    run_episodes(env, policy.team, seed=seeds, **random_play)
     random_value = float(env.fairness_weighted.mean()) / 1e9
     assert sum(learned) / len(learned) > 1.5 * random_value
 
@@ -289,7 +286,7 @@ def test_the_numpy_executor_decides_like_the_torch_network(tiny):
 
     env = UplinkEnv(tiny, num_envs=1)
     torch.manual_seed(1)
-    net = build_agents(env, TrainConfig(hidden=24))["user"]
+    net = agents_for(env, hidden=24)["user"]
     agent = NumpyAgent(net)
     out = env.reset(seed=4)
     h_torch, h_np = net.initial_state(1), agent.initial_state()

@@ -1,4 +1,4 @@
-"""Hand-computed slots: every number below is worked out from SPEC.md with `math`, not the code."""
+"""Hand-computed slots: each number is worked out from docs/model.md with `math`, not the code."""
 
 import math
 

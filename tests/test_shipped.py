@@ -10,7 +10,7 @@ SHIPPED = sorted((ROOT / "checkpoints").glob("*.pt"))
 
 
 def test_the_paper_policy_and_every_scheme_are_shipped():
-    schemes = {load_policy(p).config.scheme for p in SHIPPED}
+    schemes = {load_policy(p).config.run.scheme for p in SHIPPED}
     assert {"tapc", "tpc", "tc", "fdma_tac"} <= schemes
     assert ROOT / "checkpoints" / "hc_qmix_tapc_paper.pt" in SHIPPED
 
@@ -19,7 +19,7 @@ def test_the_paper_policy_and_every_scheme_are_shipped():
 def test_shipped_checkpoint_is_what_its_name_says(path, paper):
     policy = load_policy(path)
     check_compatible(policy, paper)
-    assert path.stem.startswith(f"{policy.config.algo}_{policy.config.scheme}_paper")
+    assert path.stem.startswith(f"{policy.config.run.algo}_{policy.config.run.scheme}_paper")
     assert policy.counters["episodes"] > 0 and policy.counters["wall_s"] > 0
     assert path.with_suffix(".metrics.csv").is_file()
     assert path.name in (ROOT / "checkpoints" / "README.md").read_text()

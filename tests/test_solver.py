@@ -10,14 +10,14 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from env import UplinkEnv, evaluate_plan
+from policies.reference import cluster_users, hover_at_centres_plan, hover_at_start_plan
 from solvers import convex
-from solvers.association import ASSOCIATIONS, candidate_trajectories, cluster_users, matching
+from solvers.association import ASSOCIATIONS, candidate_trajectories, matching
 from solvers.bcd_sca import SolverSettings, solve_scenario, surrogate_value
 from solvers.bound import upper_bound_gbit
 from solvers.convex import BlockStats
 from solvers.links import LinkPlan, link_rates
 from solvers.power import build_power_block, power_step
-from solvers.reference import hover_at_centres_plan, hover_at_start_plan
 from solvers.trajectory import KM, build_trajectory_block, trajectory_step
 
 from .conftest import run_module

@@ -1,4 +1,6 @@
-"""Command-line plumbing shared by every entry point: one clear line and exit 2 on bad input."""
+"""Command-line plumbing shared by every entry point (`python -m env.evaluate`, `marl.train`,
+`solvers.bcd_sca`, ...): one clear line and exit 2 on bad input, seed lists, metric reports.
+The model packages themselves never need it."""
 
 from __future__ import annotations
 
@@ -6,7 +8,7 @@ import argparse
 import sys
 from collections.abc import Callable, Sequence
 
-from env.plan import PlanError
+from env.plan import Metrics, PlanError
 from env.scenario import ScenarioError
 
 # Errors that mean "the user's input is wrong", reported as one line, never a traceback.
@@ -48,3 +50,21 @@ def parse_seeds(text: str) -> list[int]:
     if not seeds or min(seeds) < 0:
         raise ValueError(f"--seeds: expected non-negative seeds, got {text!r}")
     return seeds
+
+
+def format_metrics(metrics: Metrics) -> str:
+    """A short human-readable report of one plan's metrics."""
+    lines = [
+        f"fairness-weighted throughput  {metrics.fairness_weighted_gbit:10.3f} Gbit",
+        f"total throughput              {metrics.total_gbit:10.3f} Gbit",
+        f"Jain index (last slot, mean)  {metrics.final_jain:10.4f} {metrics.mean_jain:8.4f}",
+        "per-GU throughput (Gbit)      "
+        + " ".join(f"{g:.2f}" for g in metrics.user_throughput_gbit),
+        f"collisions                    {metrics.collisions:10d}",
+    ]
+    if metrics.violations:
+        lines.append(f"violations ({len(metrics.violations)}):")
+        lines += [f"  - {v}" for v in metrics.violations]
+    else:
+        lines.append("violations                          none")
+    return "\n".join(lines)

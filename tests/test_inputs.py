@@ -1,0 +1,82 @@
+"""Agent inputs (marl.inputs): the extras an agent appends to its own observation."""
+
+import pytest
+import torch
+
+from env import UplinkEnv
+from marl.config import InputConfig
+from marl.inputs import AgentInputs
+from marl.rollout import RuleActor, availability
+
+
+def test_no_extra_input_is_the_bare_observation(tiny):
+    env = UplinkEnv(tiny, num_envs=2)
+    out = env.reset(seed=0)
+    obs, state = AgentInputs(env, InputConfig()).observe(out)
+    assert torch.equal(obs["uav"], out.uav_obs) and torch.equal(obs["user"], out.user_obs)
+    assert torch.equal(state, out.state)
+
+
+def test_last_move_time_and_agent_id_are_appended_in_order(tiny):
+    env = UplinkEnv(tiny, num_envs=2)
+    inputs = AgentInputs(env, InputConfig(agent_id=True, time=True, last_action=True))
+    u, d = tiny.num_uavs, env.uav_obs_dim
+    assert inputs.uav_dim == d + u + 1 + 4 and inputs.state_dim == env.state_dim + 1
+    obs, state = inputs.observe(env.reset(seed=0))
+    assert torch.equal(obs["uav"][..., d : d + u], torch.eye(u).expand(2, u, u))
+    assert (obs["uav"][..., d + u] == 0).all() and (state[:, -1] == 0).all()
+    assert torch.equal(obs["uav"][..., -4:], torch.zeros(2, u, 4))  # no move yet
+    moves = torch.tensor([[0, 3], [2, 1]])
+    inputs.played(moves)
+    out = env.step(moves, torch.zeros(2, 3, dtype=torch.long))
+    obs, state = inputs.observe(out)
+    assert torch.equal(obs["uav"][..., :d], out.uav_obs)
+    assert torch.equal(obs["uav"][..., -4:].argmax(-1), moves)
+    assert torch.equal(obs["uav"][..., -4:].sum(-1), torch.ones(2, u))
+    assert state[:, -1].tolist() == pytest.approx([1 / tiny.horizon] * 2)
+    assert obs["user"].shape[-1] == env.user_obs_dim + tiny.num_users + 1
+
+
+def test_relative_positions_scaled_by_the_sense_range_on_request(tiny):
+    s = tiny.replace(
+        sense_range=150.0,
+        uav_start=[[0.0, 0.0], [100.0, 50.0]],
+        user_positions=[[100.0, 0.0], [600.0, 500.0], [300.0, 300.0]],
+    )
+    env = UplinkEnv(s, dtype=torch.float64)
+    out = env.reset(seed=0)
+    obs, state = AgentInputs(env, InputConfig(relative_scale="sense")).observe(out)
+    lay, ratio = env.obs_layout.uav, s.area / s.sense_range
+    assert obs["uav"][0, 0, lay["uav_dx"]].tolist() == pytest.approx([100.0 / 150.0])
+    assert obs["uav"][0, 0, lay["uav_dy"]].tolist() == pytest.approx([50.0 / 150.0])
+    for name in ("gu_dx", "gu_dy"):
+        assert torch.allclose(obs["uav"][..., lay[name]], out.uav_obs[..., lay[name]] * ratio)
+    # Own positions and everything else stay as the model scales them.
+    for name in ("own_xy", "gu_visible", "gu_average"):
+        assert torch.equal(obs["uav"][..., lay[name]], out.uav_obs[..., lay[name]])
+    assert torch.equal(state, out.state)
+
+
+@pytest.mark.parametrize("scheme", ["tapc", "tpc", "fdma_tac"])
+def test_advice_is_what_the_rule_plays(paper, scheme):
+    env = UplinkEnv(paper, num_envs=4, scheme=scheme)
+    actor = RuleActor(env)
+    inputs = AgentInputs(env, InputConfig(rule_advice=True))
+    a_uav, a_user = env.layout.num_uav_actions, env.layout.num_user_actions
+    assert inputs.uav_dim == env.uav_obs_dim + a_uav
+    assert inputs.user_dim == env.user_obs_dim + a_user
+    out = env.reset(seed=2)
+    hidden = actor.initial_state(4, {"uav": 4})
+    changed = 0
+    for _ in range(30):
+        advised, _ = inputs.observe(out)
+        previous = hidden["uav"]
+        obs = {"uav": out.uav_obs, "user": out.user_obs}
+        actions, hidden = actor.act(obs, availability(out), hidden)
+        assert torch.equal(advised["uav"][..., :-a_uav], out.uav_obs)
+        assert torch.equal(advised["uav"][..., -a_uav:].argmax(-1), actions["uav"])
+        assert torch.equal(advised["user"][..., -a_user:].argmax(-1), actions["user"])
+        changed += int((actions["uav"].numpy() != previous).sum())
+        inputs.played(actions["uav"])
+        out = env.step(actions["uav"], actions["user"])
+    assert changed > 16  # the UAVs turned, so the advice was more than "keep going"
