@@ -12,7 +12,7 @@ setup() {
   if [ ! -x "$VENV/bin/python" ]; then
     python3 -m venv "$VENV"
   fi
-  if ! "$VENV/bin/python" -c "import env, marl, solvers, pytest, cvxpy, torch" 2>/dev/null; then
+  if ! "$VENV/bin/python" -c "import cli, env, policies, marl, solvers, experiments, pytest, cvxpy, torch" 2>/dev/null; then
     "$VENV/bin/pip" install --quiet --upgrade pip
     "$VENV/bin/pip" install --quiet "$TORCH_SPEC"
     "$VENV/bin/pip" install --quiet -e ".[dev]"

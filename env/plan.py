@@ -248,10 +248,10 @@ def evaluate_plan(scenario: Scenario, plan: Plan | str | Path) -> Metrics:
     rates, _ = physics.slot_rates(
         gain, association, power, scenario.noise_power, scenario.bandwidth, plan.spectrum
     )
-    # The slots are the batch above; the episode is a batch of one for eq. (8)-(9).
-    cumulative, jain = physics.throughput_over_time(rates.unsqueeze(0), scenario.slot)
-    cumulative, jain = cumulative[0], jain[0]
-    fairness_weighted = float(physics.fairness_weighted_slot(jain, rates, scenario.slot).sum())
+    # The slots are the batch above; the episode is a batch of one for eqs. (8)-(9).
+    episode = rates.unsqueeze(0)
+    cumulative, jain = (x[0] for x in physics.throughput_over_time(episode, scenario.slot))
+    fairness_weighted = float(physics.fairness_weighted_throughput(episode, scenario.slot)[0])
     collisions = int(physics.count_collisions(xy, scenario.min_distance).sum())
     return Metrics(
         fairness_weighted_gbit=fairness_weighted / 1e9,

@@ -94,18 +94,28 @@ class LocalRule:
         cells = np.stack(np.meshgrid(centres, centres, indexing="ij"), -1).reshape(-1, 2)
         self.cells = cells.astype(self.dtype)  # [C, 2]
         self.moves = (np.array(DIRECTIONS) * self.step).astype(self.dtype)  # [5, 2]
+        # The segments the rule reads, resolved once; relative xy as [N, 2] index arrays.
+        uav, user = self.layout.uav, self.layout.user
+        self._uav = {name: uav[name] for name in uav.names}
+        self._user = {name: user[name] for name in user.names}
+        self._uav_xy = self._pairs(uav["uav_dx"], uav["uav_dy"])
+        self._gu_xy = self._pairs(uav["gu_dx"], uav["gu_dy"])
+
+    @staticmethod
+    def _pairs(xs: slice, ys: slice) -> np.ndarray:
+        return np.stack([np.arange(xs.start, xs.stop), np.arange(ys.start, ys.stop)], -1)
 
     def uav_fields(self, obs: np.ndarray):
         """What the rule reads of UAV observations [..., D]: own xy, the other UAVs'
         visibility and relative xy [..., U-1, 2], the GUs' visibility, relative xy [..., M, 2]
         (area units) and normalized averages."""
-        lay = self.layout.uav
+        lay = self._uav
         return (
             obs[..., lay["own_xy"]],
             obs[..., lay["uav_visible"]] > 0,
-            np.stack([obs[..., lay["uav_dx"]], obs[..., lay["uav_dy"]]], -1),
+            obs[..., self._uav_xy],
             obs[..., lay["gu_visible"]] > 0,
-            np.stack([obs[..., lay["gu_dx"]], obs[..., lay["gu_dy"]]], -1),
+            obs[..., self._gu_xy],
             obs[..., lay["gu_average"]],
         )
 
@@ -164,7 +174,9 @@ class LocalRule:
         unsensed = ~mem.covered
         spot = self.cells[np.where(unsensed, cell_sq, np.inf).argmin(-1)] - own
         explore = greedy_axis_move(spot[..., 0], spot[..., 1])
-        search = np.where(unsensed.any(-1), explore, self.straight_search(own, last_move))
+        search = explore
+        if not unsensed.any(-1).all():  # a UAV that has sensed every spot
+            search = np.where(unsensed.any(-1), explore, self.straight_search(own, last_move))
         unseen = m - mem.known.sum(-1)
         unmet = n - mem.met.sum(-1)
         exploring = (unseen - unmet >= EXPLORE_MARGIN) & (mem.slots <= EXPLORE_SLOTS)
@@ -179,6 +191,8 @@ class LocalRule:
         (by `COLLISION_MARGIN` x l_min) of every spot a visible UAV can reach in the slot (a
         move or staying put); with none clear, keep it. Moves from unaligned starts rarely
         land that close, but two UAVs serving neighbouring GUs did (on layout 5041)."""
+        if not uav_vis.any():
+            return np.asarray(action)
         mine = np.clip(own[..., None, :] + self.moves[:4], 0.0, 1.0)  # [..., 4, 2]
         others = (own[..., None, :] + uav_rel)[..., None, :]  # [..., U-1, 1, 2]
         reach = np.clip(others + self.moves, 0.0, 1.0)  # [..., U-1, 5, 2]
@@ -202,7 +216,7 @@ class LocalRule:
 
     def user_actions(self, obs: np.ndarray) -> np.ndarray:
         """obs [..., D] -> GU actions [...] in the scheme's action layout."""
-        b, lay = self.levels, self.layout.user
+        b, lay = self.levels, self._user
         last = obs[..., lay["last_association"]].argmax(-1)  # 0 = none, else UAV index + 1
         vis = obs[..., lay["uav_visible"]] > 0
         sq = obs[..., lay["uav_dx"]] ** 2 + obs[..., lay["uav_dy"]] ** 2

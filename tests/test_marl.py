@@ -7,10 +7,11 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
 import torch
 
-from env import Scenario, UplinkEnv
+from env import Scenario, Split, UplinkEnv, physics, sample_layouts
 from marl.buffer import EpisodeBuffer
 from marl.checkpoint import CheckpointError, load_checkpoint
 from marl.config import InputConfig, LearnerConfig, TrainConfig
@@ -183,6 +184,24 @@ def test_bad_training_input_is_one_line(tmp_path):
         TrainConfig.flat(algo="qmax")
     proc = run_module("marl.train", "--scenario", "scenarios/tiny.yaml")
     assert proc.returncode == 2 and "give a budget" in proc.stderr
+    # An option the chosen algorithm does not use is an error that names it, not silence.
+    for algo, flag, value in (("maddpg", "--td-lambda", 0.5), ("vdn", "--mixer-embed", 8)):
+        proc = run_module("marl.train", "--algo", algo, flag, value, "--episodes", "1")
+        assert proc.returncode == 2 and f"{flag}: not used by --algo {algo}" in proc.stderr
+
+
+def test_training_plays_the_training_stream_and_scores_on_the_validation_stream(tmp_path):
+    trainer = Trainer(small_config(tmp_path, seed=3))
+    trainer.collect()
+    trainer.collect()
+    base = 3 * 2**32 + 4  # the second collection: episodes 4..7 of run seed 3
+    _, train = sample_layouts(trainer.scenario, list(range(base, base + 4)), Split.TRAIN)
+    assert np.allclose(trainer.env.user_xy.numpy(), train, atol=1e-3)
+    trainer.evaluate()
+    _, validation = sample_layouts(trainer.scenario, [0, 1, 2], Split.VALIDATION)
+    assert np.allclose(trainer.eval_env.user_xy.numpy(), validation, atol=1e-3)
+    _, evaluation = sample_layouts(trainer.scenario, [0, 1, 2])
+    assert not np.allclose(validation, evaluation)
 
 
 def test_short_training_on_one_uav_one_user_beats_random(tmp_path):
@@ -244,9 +263,16 @@ def test_each_scheme_trains_and_evaluates(tmp_path, scheme):
     trainer.run()
     policy = load_policy(trainer.checkpoint_path)
     assert set(policy.team.agents) == ({"uav"} if scheme == "tc" else {"uav", "user"})
-    ((_, plan, metrics),) = rollout_plans(policy, trainer.scenario, [0])
+    ((sc, plan, metrics),) = rollout_plans(policy, trainer.scenario, [0])
     assert plan.spectrum == ("fdma" if scheme == "fdma_tac" else "shared")
-    assert metrics.fairness_weighted_gbit >= 0
+    assert metrics.violations == []
+    # The scheme's fixed rules (docs/model.md "Schemes") hold in every slot of the plan.
+    users = np.broadcast_to(plan.user_xy, (sc.horizon, *plan.user_xy.shape))
+    largest_gain = physics.channel_gain(plan.uav_xy, users, sc.height, sc.rho0).argmax(1) + 1
+    if scheme in ("tpc", "tc"):
+        assert np.array_equal(plan.association, largest_gain)
+    if scheme in ("tc", "fdma_tac"):
+        assert np.allclose(plan.power, sc.p_max)
 
 
 def test_maddpg_gumbel_actions_are_valid_under_the_masks():

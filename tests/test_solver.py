@@ -42,10 +42,12 @@ def nats(scenario, links, users):
 
 @pytest.mark.parametrize("surrogate", ["pf", "maxmin", "alpha2"])
 def test_blocks_are_dcp(tiny, surrogate):
+    # The blocks are rebuilt each round (their links change), so they hold no cp.Parameter
+    # and DPP does not apply; DCP is what makes them solvable by Clarabel at all.
     links, start, users = start_links(tiny)
-    assert build_power_block(tiny, links, users, surrogate).problem.is_dcp(dpp=True)
+    assert build_power_block(tiny, links, users, surrogate).problem.is_dcp()
     block = build_trajectory_block(tiny, links, users, start, surrogate)
-    assert block.problem.is_dcp(dpp=True)
+    assert block.problem.is_dcp()
 
 
 @settings(max_examples=25, deadline=None)
@@ -150,7 +152,10 @@ def test_an_injected_solver_failure_is_recovered_and_reported(tiny, monkeypatch)
 def test_a_block_that_fails_twice_keeps_the_previous_iterate(tiny, monkeypatch):
     links, _, users = start_links(tiny)
 
+    tried = []
+
     def broken(self, *args, **kwargs):
+        tried.append(kwargs)
         raise cp.error.SolverError("injected")
 
     monkeypatch.setattr(cp.Problem, "solve", broken)
@@ -158,7 +163,9 @@ def test_a_block_that_fails_twice_keeps_the_previous_iterate(tiny, monkeypatch):
     out = power_step(tiny, links, users, "pf", stats)
     assert np.array_equal(out.power, links.power)
     assert stats.failures == 1 and stats.statuses == {"solver_error": 2}
-    assert convex.SAFE_SETTINGS != convex.DEFAULT_SETTINGS
+    # The retry is made with the safer settings, not the same call twice.
+    first, retry = ({k: v for k, v in t.items() if k != "solver"} for t in tried)
+    assert first == convex.DEFAULT_SETTINGS and retry == convex.SAFE_SETTINGS
 
 
 def run_cli(*args):
