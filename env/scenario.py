@@ -100,9 +100,26 @@ _FIELDS = {f.name: f for f in dataclasses.fields(Scenario)}
 _INT_KEYS = {"num_uavs", "num_users", "horizon", "power_levels", "seed"}
 _BOOL_KEYS = {"hover_action"}
 _POSITION_KEYS = {"uav_start", "user_positions"}
-_POSITIVE = {"area", "height", "speed", "slot", "bandwidth", "p_max"}
-_NON_NEGATIVE = {"sense_range", "min_distance", "seed"}
-_AT_LEAST = {"num_uavs": 1, "num_users": 1, "horizon": 1, "power_levels": 2}
+# Allowed values (docs/model.md): (low, high, low is allowed). The upper limits keep every
+# derived quantity finite and every consumer's arrays to a size this toolkit can hold; they are
+# far beyond the paper's scale (4 UAVs, 5 GUs, 150 slots over 2 km).
+LIMITS: dict[str, tuple[float, float, bool]] = {
+    "num_uavs": (1, 64, True),
+    "num_users": (1, 256, True),
+    "area": (0.0, 1e6, False),
+    "height": (0.0, 1e5, False),
+    "speed": (0.0, 1e4, False),
+    "slot": (0.0, 1e4, False),
+    "horizon": (1, 10_000, True),
+    "min_distance": (0.0, 1e6, True),
+    "bandwidth": (0.0, 1e12, False),
+    "rho0_db": (-200.0, 50.0, True),
+    "noise_dbm_hz": (-300.0, 0.0, True),
+    "p_max": (0.0, 1e3, False),
+    "power_levels": (2, 256, True),
+    "sense_range": (0.0, 1e7, True),
+    "seed": (0, 2**63 - 1, True),
+}
 
 
 def closest_pair(points: np.ndarray) -> float:
@@ -166,17 +183,11 @@ def _validate(s: Scenario) -> None:
         if key in _POSITION_KEYS:
             continue
         object.__setattr__(s, key, _check_type(key, value))
-    for key in _POSITIVE:
-        if not getattr(s, key) > 0:
-            raise ScenarioError(f"{key}: must be > 0, got {getattr(s, key)!r}")
-    for key in _NON_NEGATIVE:
-        if not getattr(s, key) >= 0:
-            raise ScenarioError(f"{key}: must be >= 0, got {getattr(s, key)!r}")
-    if s.seed > 2**63 - 1:
-        raise ScenarioError(f"seed: must be <= 2^63 - 1, got {s.seed!r}")
-    for key, low in _AT_LEAST.items():
-        if getattr(s, key) < low:
-            raise ScenarioError(f"{key}: must be >= {low}, got {getattr(s, key)!r}")
+    for key, (low, high, closed) in LIMITS.items():
+        value = getattr(s, key)
+        if not (low <= value if closed else low < value) or value > high:
+            bracket = "[" if closed else "("
+            raise ScenarioError(f"{key}: must be in {bracket}{low:g}, {high:g}], got {value!r}")
     for key, count, count_key in (
         ("uav_start", s.num_uavs, "num_uavs"),
         ("user_positions", s.num_users, "num_users"),
@@ -214,7 +225,10 @@ def to_dict(s: Scenario) -> dict[str, Any]:
 def from_dict(data: Any, source: str = "scenario") -> Scenario:
     """Build a Scenario from a mapping, rejecting unknown keys with a suggestion."""
     if data is None:
-        data = {}
+        raise ScenarioError(
+            f"{source}: empty; give at least one key (missing keys take the paper's defaults, "
+            "e.g. `num_uavs: 4`)"
+        )
     if not isinstance(data, dict):
         raise ScenarioError(f"{source}: expected a mapping of keys to values, got {data!r}")
     for key in data:
@@ -225,15 +239,36 @@ def from_dict(data: Any, source: str = "scenario") -> Scenario:
     return Scenario(**data)
 
 
+class _DuplicateKey(ValueError):
+    pass
+
+
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """`yaml.safe_load` that refuses a key given twice (PyYAML silently keeps the last)."""
+
+    def construct_mapping(self, node, deep=False):
+        seen = set()
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=deep)
+            if key in seen:
+                line = key_node.start_mark.line + 1
+                raise _DuplicateKey(f"key {key!r} given twice (again on line {line})")
+            seen.add(key)
+        return super().construct_mapping(node, deep=deep)
+
+
 def load_scenario(path: str | Path) -> Scenario:
-    """Load a scenario YAML file with `yaml.safe_load`; missing keys take the model's defaults."""
+    """Load a scenario YAML file (safe: plain data only, each key once); missing keys take the
+    model's defaults."""
     path = Path(path)
     try:
         text = path.read_text()
     except OSError as exc:
         raise ScenarioError(f"cannot read scenario {str(path)!r}: {exc.strerror}") from None
     try:
-        data = yaml.safe_load(text)
+        data = yaml.load(text, Loader=_UniqueKeyLoader)
+    except _DuplicateKey as exc:
+        raise ScenarioError(f"{path}: {exc}") from None
     except yaml.YAMLError as exc:
         raise ScenarioError(f"{path}: not valid YAML ({exc.__class__.__name__})") from None
     try:

@@ -2,11 +2,14 @@
 
 A checkpoint holds the networks, target networks, optimizer, counters, exploration position,
 RNG states and the settings and scenario it was trained with, as plain tensors and Python
-values only (no pickled classes), so a wrong or corrupt file fails with a clear error.
+values only (no pickled classes), so a wrong or corrupt file fails with a clear error. It also
+holds a SHA-256 digest of everything else in it, which loading verifies, and loading refuses
+weights that are not finite: a flipped bit or a diverged run never evaluates silently.
 """
 
 from __future__ import annotations
 
+import hashlib
 import os
 import pickle
 import random
@@ -43,14 +46,51 @@ def set_rng_state(state: dict[str, Any]) -> None:
     random.setstate((version, tuple(internal), gauss))
 
 
+def _leaves(value: Any, prefix: str = ""):
+    """(dotted name, leaf) of every tensor and plain value in a nested payload, in key order."""
+    if isinstance(value, dict):
+        for key in sorted(value, key=str):
+            yield from _leaves(value[key], f"{prefix}{key}.")
+    elif isinstance(value, (list, tuple)):
+        for i, item in enumerate(value):
+            yield from _leaves(item, f"{prefix}{i}.")
+    else:
+        yield prefix.rstrip("."), value
+
+
+def digest(payload: dict[str, Any]) -> str:
+    """SHA-256 over every name, tensor (dtype, shape, bytes) and value of a payload."""
+    h = hashlib.sha256()
+    for name, leaf in _leaves({k: v for k, v in payload.items() if k != "digest"}):
+        h.update(name.encode())
+        if isinstance(leaf, torch.Tensor):
+            t = leaf.detach().cpu().contiguous()
+            h.update(f"{t.dtype}{tuple(t.shape)}".encode())
+            h.update(t.reshape(-1).view(torch.uint8).numpy().tobytes())
+        else:
+            h.update(repr(leaf).encode())
+    return h.hexdigest()
+
+
+def check_finite(payload: dict[str, Any], where: str) -> None:
+    for name, leaf in _leaves(payload):
+        if isinstance(leaf, torch.Tensor) and leaf.is_floating_point():
+            if not torch.isfinite(leaf).all():
+                raise CheckpointError(
+                    f"{where}: {name} holds NaN or inf; the run diverged or the file is damaged"
+                )
+
+
 def save_checkpoint(path: str | Path, payload: dict[str, Any]) -> None:
     """torch.save to a temporary file beside `path`, then rename over it."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    check_finite(payload, str(path))
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     os.close(fd)
     try:
-        torch.save({"format": FORMAT, **payload}, tmp)
+        payload = {"format": FORMAT, **payload}
+        torch.save({**payload, "digest": digest(payload)}, tmp)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -73,4 +113,20 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
         )
     if not isinstance(data, dict) or data.get("format") != FORMAT:
         raise CheckpointError(f"{path}: not a {FORMAT} checkpoint")
+    if data.get("digest") != digest(data):
+        raise CheckpointError(
+            f"{path}: its content does not match its digest (damaged or edited after saving)"
+        )
+    check_finite(data, str(path))
     return data
+
+
+def describe_load_error(exc: BaseException) -> str:
+    """One line for torch's multi-line `load_state_dict` errors (e.g. the first size mismatch)."""
+    lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
+    detail = next(
+        (line for line in lines if line.startswith(("size mismatch", "Missing", "Unexpected"))),
+        None,
+    )
+    text = detail or (lines[0] if lines else type(exc).__name__)
+    return text.replace("torch.Size(", "(").rstrip(".")

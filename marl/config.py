@@ -46,9 +46,15 @@ class RunConfig:
     """score the greedy policy on the validation layouts every this many episodes"""
     eval_episodes: int = 20
     """validation layouts (seeds 0.. of the validation stream, disjoint from evaluation's)"""
-    checkpoint_minutes: float = 5.0
+    checkpoint_minutes: float = 1.0
+    """write the checkpoint at least this often (also after the first collection and at
+    every evaluation)"""
     run_dir: str = "runs/hc_qmix"
     resume: bool = False
+    """continue the run in run_dir from its checkpoint (same settings; only the run length may
+    change)"""
+    overwrite: bool = False
+    """replace a run already in run_dir (without it, an existing run is refused)"""
 
     def validate(self) -> None:
         if self.algo not in ALGOS:
@@ -62,6 +68,10 @@ class RunConfig:
             raise ValueError(f"--episodes: must be >= 1, got {self.episodes}")
         if self.minutes is not None and not self.minutes > 0:
             raise ValueError(f"--minutes: must be > 0, got {self.minutes}")
+        if self.resume and self.overwrite:
+            raise ValueError("--resume and --overwrite: give one or the other")
+        if not self.checkpoint_minutes > 0:
+            raise ValueError(f"--checkpoint-minutes: must be > 0, got {self.checkpoint_minutes}")
         if not 0 <= self.seed < 2**31:
             raise ValueError(f"--seed: must be in [0, 2^31), got {self.seed}")
 

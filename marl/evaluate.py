@@ -25,7 +25,7 @@ import torch
 from cli import ArgumentParser, run_cli
 from env import Metrics, Plan, Scenario, UplinkEnv, evaluate_plan, load_scenario
 from env.scenario import from_dict
-from marl.checkpoint import CheckpointError, load_checkpoint
+from marl.checkpoint import CheckpointError, describe_load_error, load_checkpoint
 from marl.config import TrainConfig
 from marl.deploy import NumpyAgent
 from marl.inputs import AgentInputs, effective_inputs
@@ -57,8 +57,12 @@ def load_policy(path: str | Path) -> Policy:
         inputs = AgentInputs(env, effective_inputs(config))
         agents = build_agents(inputs, env.layout, config.learner.hidden)
         agents.load_state_dict(data["agents"])
-    except (KeyError, RuntimeError, TypeError, ValueError) as exc:
-        raise CheckpointError(f"{path}: checkpoint content does not fit ({exc})") from None
+    except KeyError as exc:
+        raise CheckpointError(f"{path}: not a policy checkpoint, it lacks {exc}") from None
+    except (RuntimeError, TypeError, ValueError) as exc:
+        raise CheckpointError(
+            f"{path}: checkpoint content does not fit ({describe_load_error(exc)})"
+        ) from None
     agents.eval()
     team = Team(agents, inputs.inputs)
     return Policy(team, config, trained_on, dict(data.get("counters", {})))

@@ -18,6 +18,7 @@ import dataclasses
 import inspect
 import math
 import random
+import shutil
 import signal
 import sys
 import time
@@ -35,6 +36,7 @@ from env.scenario import to_dict
 from marl.buffer import EpisodeBuffer
 from marl.checkpoint import (
     CheckpointError,
+    describe_load_error,
     load_checkpoint,
     rng_state,
     save_checkpoint,
@@ -45,7 +47,10 @@ from marl.inputs import AgentInputs, effective_inputs
 from marl.learner import ValueDecompositionLearner, build_agents, build_mixer
 from marl.maddpg import MADDPGLearner
 from marl.rollout import Team, run_episodes
+from marl.run_dir import RunLock, check_fresh, check_resumable, truncate_log
 
+# How often a run logged to a file (no progress bar) prints where it stands.
+PROGRESS_SECONDS = 30.0
 CSV_FIELDS = (
     "episodes",
     "slots",
@@ -128,14 +133,21 @@ class Trainer:
         }
 
     def load_state_dict(self, data: dict[str, Any]) -> None:
+        missing = [k for k in ("counters", "evaluations", "rng", "generator") if k not in data]
+        if missing:
+            raise CheckpointError(f"checkpoint: cannot resume, it lacks {missing}")
         try:
             self.learner.load_state_dict(data)
-        except (KeyError, RuntimeError, ValueError) as exc:
-            raise CheckpointError(f"checkpoint does not match these settings: {exc}") from None
+            set_rng_state(data["rng"])
+            self.generator.set_state(data["generator"])
+        except KeyError as exc:
+            raise CheckpointError(f"checkpoint: cannot resume, it lacks {exc}") from None
+        except (RuntimeError, ValueError, TypeError) as exc:
+            raise CheckpointError(
+                f"checkpoint does not match these settings: {describe_load_error(exc)}"
+            ) from None
         self.counters.update(data["counters"])
         self.evaluations = [list(e) for e in data["evaluations"]]
-        set_rng_state(data["rng"])
-        self.generator.set_state(data["generator"])
 
     @property
     def checkpoint_path(self) -> Path:
@@ -163,6 +175,21 @@ class Trainer:
         self.counters["slots"] += k * self.scenario.horizon
         return float(self.env.fairness_weighted.mean()) / 1e9
 
+    def progress_line(self, wall: float, eps: float, last_eval: float) -> str:
+        """Where the run stands, with an estimate of what is left (for logs without a bar)."""
+        run, episodes = self.config.run, self.counters["episodes"]
+        left = []
+        if run.episodes:
+            left.append(wall / max(episodes, 1) * max(run.episodes - episodes, 0))
+        if run.minutes:
+            left.append(max(run.minutes * 60 - wall, 0.0))
+        eta = f", about {min(left) / 60:.1f} min left" if left else ""
+        total = f"/{run.episodes:,}" if run.episodes else ""
+        return (
+            f"episode {episodes:,}{total}, {self.learner.updates:,} updates, epsilon {eps:.2f}, "
+            f"last evaluation {last_eval:.1f} Gbit, {wall / 60:.1f} min{eta}"
+        )
+
     def evaluate(self) -> float:
         """Greedy distributed execution on the validation layouts; mean Gamma_f (Gbit)."""
         run_episodes(self.eval_env, self.team, seed=0, split=Split.VALIDATION)
@@ -178,15 +205,40 @@ class Trainer:
         return run.minutes is not None and elapsed >= run.minutes * 60
 
     def run(self) -> dict[str, Any]:
-        run, learn = self.config.run, self.config.learner
-        run_dir = Path(run.run_dir)
+        run_dir = Path(self.config.run.run_dir)
         run_dir.mkdir(parents=True, exist_ok=True)
+        lock = RunLock(run_dir)
+        try:
+            return self._run(run_dir)
+        finally:
+            lock.release()
+
+    def _resume(self, csv_path: Path) -> None:
+        data = load_checkpoint(self.checkpoint_path)
+        check_resumable(data, self.config, to_dict(self.scenario))
+        self.load_state_dict(data)
+        dropped = truncate_log(csv_path, self.counters["episodes"])
+        print(
+            f"resumed {self.checkpoint_path} at episode {self.counters['episodes']:,} "
+            f"({self.learner.updates:,} updates); "
+            + (f"dropped {dropped} log rows written after that checkpoint; " if dropped else "")
+            + "the replay buffer is not checkpointed: updates start again once it holds "
+            f"{self.config.learner.batch_episodes} episodes",
+            file=sys.stderr,
+            flush=True,
+        )
+
+    def _run(self, run_dir: Path) -> dict[str, Any]:
+        run, learn = self.config.run, self.config.learner
+        check_fresh(run_dir, self.config)
+        csv_path = run_dir / "metrics.csv"
         if run.resume:
-            self.load_state_dict(load_checkpoint(self.checkpoint_path))
+            self._resume(csv_path)
+        elif run.overwrite:
+            shutil.rmtree(run_dir / "tb", ignore_errors=True)
         from torch.utils.tensorboard import SummaryWriter
 
         writer = SummaryWriter(str(run_dir / "tb"))
-        csv_path = run_dir / "metrics.csv"
         new_csv = not csv_path.exists() or not run.resume
         csv_file = open(csv_path, "w" if new_csv else "a", newline="")
         log = csv.DictWriter(csv_file, CSV_FIELDS)
@@ -200,7 +252,7 @@ class Trainer:
         for s in previous:
             signal.signal(s, request_stop)
         start = time.perf_counter()
-        last_save = start
+        last_save = last_line = start
         bar = tqdm(total=run.episodes, initial=self.counters["episodes"], unit="ep", disable=None)
         last_eval = self.evaluations[-1][1] if self.evaluations else math.nan
         try:
@@ -247,9 +299,15 @@ class Trainer:
                 bar.set_postfix(
                     eps=f"{eps:.2f}", eval=f"{last_eval:.1f}", train=f"{train_value:.1f}"
                 )
-                if time.perf_counter() - last_save >= run.checkpoint_minutes * 60:
-                    self.counters["wall_s"] += time.perf_counter() - start
-                    start = last_save = time.perf_counter()
+                now = time.perf_counter()
+                if bar.disable and now - last_line >= PROGRESS_SECONDS:
+                    # Logged to a file or a pipe: a plain line instead of the bar.
+                    last_line = now
+                    print(self.progress_line(wall, eps, last_eval), file=sys.stderr, flush=True)
+                first = self.counters["collections"] == 1
+                if first or evaluated or now - last_save >= run.checkpoint_minutes * 60:
+                    self.counters["wall_s"] += now - start
+                    start = last_save = now
                     self.save()
         finally:
             self.counters["wall_s"] += time.perf_counter() - start

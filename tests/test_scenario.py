@@ -35,12 +35,19 @@ def test_paper_yaml_holds_table_2():
         ({"num_uavs": 2.5}, "num_uavs: expected an integer, got 2.5"),
         ({"area": "big"}, "area: expected a number, got 'big'"),
         ({"hover_action": 1}, "hover_action: expected true or false"),
-        ({"num_users": 0}, "num_users: must be >= 1, got 0"),
-        ({"power_levels": 1}, "power_levels: must be >= 2, got 1"),
-        ({"horizon": 0}, "horizon: must be >= 1, got 0"),
-        ({"speed": 0}, "speed: must be > 0, got 0.0"),
-        ({"p_max": -0.1}, "p_max: must be > 0"),
-        ({"sense_range": -1}, "sense_range: must be >= 0"),
+        ({"num_users": 0}, "num_users: must be in [1, 256], got 0"),
+        ({"power_levels": 1}, "power_levels: must be in [2, 256], got 1"),
+        ({"horizon": 0}, "horizon: must be in [1, 10000], got 0"),
+        ({"speed": 0}, "speed: must be in (0, 10000], got 0.0"),
+        ({"p_max": -0.1}, "p_max: must be in (0, 1000]"),
+        ({"sense_range": -1}, "sense_range: must be in [0, 1e+07]"),
+        # Sizes and magnitudes that overflowed, ran out of memory or ran for minutes before.
+        ({"noise_dbm_hz": 1e300}, "noise_dbm_hz: must be in [-300, 0], got 1e+300"),
+        ({"area": 1e308}, "area: must be in (0, 1e+06]"),
+        ({"num_uavs": 100_000}, "num_uavs: must be in [1, 64], got 100000"),
+        ({"num_users": 1_000_000}, "num_users: must be in [1, 256]"),
+        ({"power_levels": 1_000_000}, "power_levels: must be in [2, 256]"),
+        ({"horizon": 100_000_000}, "horizon: must be in [1, 10000]"),
         ({"bandwidth": float("nan")}, "bandwidth: expected a finite number"),
         ({"num_uavs": 2, "uav_start": [[0, 0]]}, "uav_start: expected shape [2, 2]"),
         ({"num_users": 1, "user_positions": [[0, 2500]]}, "user_positions[0] = [0.0, 2500.0]"),
@@ -54,6 +61,22 @@ def test_bad_scenarios_name_the_problem(data, message):
     with pytest.raises(ScenarioError) as info:
         from_dict(data)
     assert message in str(info.value)
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("", "empty; give at least one key"),
+        ("# nothing but a comment\n", "empty; give at least one key"),
+        ("num_uavs: 4\nhorizon: 10\nnum_uavs: 2\n", "key 'num_uavs' given twice (again on line 3)"),
+        ("!!python/object/apply:os.system ['true']\n", "not valid YAML"),
+    ],
+)
+def test_empty_duplicated_and_unsafe_yaml_are_errors(tmp_path, text, message):
+    path = tmp_path / "s.yaml"
+    path.write_text(text)
+    with pytest.raises(ScenarioError, match=message.replace("(", r"\(").replace(")", r"\)")):
+        load_scenario(path)
 
 
 def test_yaml_exponent_without_sign_is_a_number(tmp_path):
