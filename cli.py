@@ -7,16 +7,32 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING
 
-from env.plan import Metrics, PlanError
-from env.scenario import ScenarioError
+if TYPE_CHECKING:  # this module stays light: --help must answer without loading torch
+    from env.plan import Metrics
 
-# Errors that mean "the user's input is wrong", reported as one line, never a traceback.
-USER_ERRORS: tuple[type[BaseException], ...] = (ScenarioError, PlanError, ValueError, OSError)
+# Errors that mean "the user's input is wrong", reported as one line, never a traceback
+# (ScenarioError, PlanError, CheckpointError and RunDirError are ValueErrors).
+USER_ERRORS: tuple[type[BaseException], ...] = (ValueError, OSError)
+
+
+class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Shows an option's default where it has one worth showing."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        if action.required or action.default in (None, False, argparse.SUPPRESS):
+            return action.help or ""
+        return super()._get_help_string(action) or ""
 
 
 class ArgumentParser(argparse.ArgumentParser):
-    """argparse that reports a bad argument as a single line on stderr (exit status 2)."""
+    """argparse that reports a bad argument as a single line on stderr (exit status 2) and
+    shows each option's default in --help."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        kwargs.setdefault("formatter_class", _HelpFormatter)
+        super().__init__(*args, **kwargs)
 
     def error(self, message: str) -> None:  # type: ignore[override]
         self.exit(2, f"{self.prog}: error: {message}\n")

@@ -16,8 +16,9 @@ import statistics
 
 from env import evaluate_plan, load_scenario
 from policies.reference import hover_at_centres_plan
-from solvers.bcd_sca import SolverSettings, solve_scenario
+from solvers.bcd import solve_scenario
 from solvers.bound import upper_bound_gbit
+from solvers.settings import SolverSettings
 
 
 def main() -> None:

@@ -13,7 +13,7 @@ import time
 import torch
 
 from marl.config import TrainConfig
-from marl.train import Trainer
+from marl.trainer import Trainer
 
 
 def measure(scenario: str, num_envs: int, hidden: int, updates: int) -> dict:

@@ -19,7 +19,7 @@ import numpy as np
 import torch
 
 from env import physics
-from env.scenario import Scenario
+from env.scenario import LIMITS, Scenario
 
 SPECTRA = ("shared", "fdma")
 _ARRAYS = ("uav_start", "user_xy", "uav_xy", "association", "power")
@@ -30,6 +30,31 @@ _REL_TOL = 1e-6
 
 class PlanError(ValueError):
     """A plan file or array that cannot be read as a plan at all."""
+
+
+_WANTED = {
+    "uav_start": "real positions [U,2] in m",
+    "user_xy": "real positions [M,2] in m",
+    "uav_xy": "real positions [T,U,2] in m",
+    "association": "integers 0..U [T,M]",
+    "power": "real powers [T,M] in W",
+}
+
+
+def _is_array_like(value: Any) -> bool:
+    try:
+        np.asarray(value)
+    except (TypeError, ValueError):
+        return False
+    return True
+
+
+def _describe(value: Any) -> str:
+    """A value's kind and shape, never its contents (an array can be huge)."""
+    if _is_array_like(value):
+        array = np.asarray(value)
+        return f"a {array.dtype} array of shape {list(array.shape)}"
+    return f"a {type(value).__name__}"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -51,10 +76,16 @@ class Plan:
     def __post_init__(self) -> None:
         for name in _ARRAYS:
             value = getattr(self, name)
+            kind = np.asarray(value).dtype.kind if _is_array_like(value) else "O"
+            # Booleans would read as UAV 1 or power 1 W, complex numbers lose their imaginary
+            # part: both are refused rather than converted.
+            if kind not in "iuf":
+                raise PlanError(f"{name}: expected {_WANTED[name]}, got {_describe(value)}")
             try:
                 array = np.asarray(value, dtype=np.int64 if name == "association" else float)
             except (TypeError, ValueError):
-                raise PlanError(f"{name}: expected a numeric array, got {value!r}") from None
+                got = _describe(value)
+                raise PlanError(f"{name}: expected {_WANTED[name]}, got {got}") from None
             if name == "association" and np.asarray(value).dtype.kind == "f":
                 raw = np.asarray(value, dtype=float)
                 if not (np.isfinite(raw).all() and (raw == np.round(raw)).all()):
@@ -114,14 +145,68 @@ def _check_shapes(plan: Plan) -> None:
             )
 
 
-def load_plan(path: str | Path) -> Plan:
-    """Read a plan .npz; a missing, unreadable or malformed file raises PlanError."""
+def _header_shapes(path: Path) -> dict[str, tuple[tuple[int, ...], np.dtype]]:
+    """(shape, dtype) of each array of an .npz from its .npy headers, without reading data."""
+    out = {}
+    with zipfile.ZipFile(path) as archive:
+        for member in archive.namelist():
+            if not member.endswith(".npy"):
+                continue
+            with archive.open(member) as handle:
+                version = np.lib.format.read_magic(handle)
+                if version not in ((1, 0), (2, 0)):
+                    raise PlanError(f"{path}: {member} is .npy version {version}, not 1.0 or 2.0")
+                read = (
+                    np.lib.format.read_array_header_1_0
+                    if version == (1, 0)
+                    else np.lib.format.read_array_header_2_0
+                )
+                shape, _, dtype = read(handle)
+            out[member[:-4]] = (shape, dtype)
+    return out
+
+
+def _check_headers(path: Path, headers: dict, scenario: Scenario | None) -> None:
+    """Refuse arrays larger than the plan of `scenario` (or than the largest scenario allowed)
+    before any data is read: a 1 KB file can claim a shape of many GiB."""
+    if scenario is not None:
+        t, u, m = scenario.horizon, scenario.num_uavs, scenario.num_users
+    else:
+        t, u, m = (int(LIMITS[key][1]) for key in ("horizon", "num_uavs", "num_users"))
+    largest = {
+        "uav_start": u * 2,
+        "user_xy": m * 2,
+        "uav_xy": t * u * 2,
+        "association": t * m,
+        "power": t * m,
+        "spectrum": 1,
+    }
+    for name, (shape, dtype) in headers.items():
+        if dtype.hasobject:
+            raise PlanError(f"{path}: {name} holds Python objects; a plan holds numbers only")
+        size = int(np.prod(shape, dtype=object)) if shape else 1
+        limit = largest.get(name, 0)
+        if size > limit:
+            against = "the scenario's" if scenario is not None else "the largest allowed"
+            raise PlanError(
+                f"{path}: {name} claims shape {list(shape)} ({size:,} values), more than "
+                f"{against} plan holds ({limit:,}); refused before reading it"
+            )
+
+
+def load_plan(path: str | Path, scenario: Scenario | None = None) -> Plan:
+    """Read a plan .npz; a missing, unreadable, oversized or malformed file raises PlanError.
+
+    Each array's header is checked against the plan of `scenario` (without one, against the
+    largest scenario allowed) before its data is read."""
     path = Path(path)
     try:
+        headers = _header_shapes(path)
+        missing = [name for name in _ARRAYS if name not in headers]
+        if missing:
+            raise PlanError(f"{path}: missing arrays {missing}; a plan holds {list(_ARRAYS)}")
+        _check_headers(path, headers, scenario)
         with np.load(path, allow_pickle=False) as data:
-            missing = [name for name in _ARRAYS if name not in data.files]
-            if missing:
-                raise PlanError(f"{path}: missing arrays {missing}; a plan holds {list(_ARRAYS)}")
             arrays = {name: data[name] for name in _ARRAYS}
             spectrum = str(data["spectrum"]) if "spectrum" in data.files else "shared"
     except PlanError:
@@ -236,7 +321,7 @@ def evaluate_plan(scenario: Scenario, plan: Plan | str | Path) -> Metrics:
     Implements eqs. (3), (6)-(9) through `env.physics`, slot by slot in one batch.
     """
     if not isinstance(plan, Plan):
-        plan = load_plan(plan)
+        plan = load_plan(plan, scenario)
     xy = torch.from_numpy(plan.uav_xy)  # [T,U,2]: the slots are the batch here
     users = torch.from_numpy(plan.user_xy).expand(plan.horizon, -1, -1)
     association = torch.from_numpy(plan.association)

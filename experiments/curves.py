@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import csv
 import json
+import signal
 import subprocess
 import sys
 import time
@@ -21,7 +22,6 @@ from pathlib import Path
 import numpy as np
 
 from cli import ArgumentParser, run_cli
-from experiments import figures
 
 FIGURES = {
     "3a": [
@@ -64,24 +64,94 @@ def aggregate(curves: list[tuple[np.ndarray, np.ndarray]], points: int = 40):
     return grid, values.mean(0), values.std(0)
 
 
+def last_line(path: Path) -> str:
+    lines = [line for line in path.read_text(errors="replace").splitlines() if line.strip()]
+    return lines[-1].strip() if lines else "(no output)"
+
+
+def train_all(runs: list, jobs: int, minutes: float | None) -> None:
+    """Run the `marl.train` commands, `jobs` at a time, with a line per start and end, the
+    runs done out of the total and an estimate of the time left. SIGTERM or Ctrl-C ends every
+    child; a failed run stops the rest and names its own error."""
+    pending, active, done = list(runs), [], 0
+    start = time.monotonic()
+    stop = []
+    previous = signal.signal(signal.SIGTERM, lambda *_: stop.append(True))
+    try:
+        while pending or active:
+            if stop:
+                raise KeyboardInterrupt
+            while pending and len(active) < jobs:
+                name, seed, run_dir, command = pending.pop(0)
+                run_dir.mkdir(parents=True, exist_ok=True)
+                log = open(run_dir / "train.log", "w")
+                proc = subprocess.Popen(command + ["--overwrite"], stdout=log, stderr=log)
+                active.append((name, seed, run_dir, proc, log))
+                print(f"started {name} seed {seed}", file=sys.stderr, flush=True)
+            for item in list(active):
+                name, seed, run_dir, proc, log = item
+                if proc.poll() is None:
+                    continue
+                log.close()
+                active.remove(item)
+                if proc.returncode != 0:
+                    raise RuntimeError(
+                        f"training {name} seed {seed} failed: {last_line(run_dir / 'train.log')}"
+                    )
+                done += 1
+                elapsed = time.monotonic() - start
+                rounds_left = -(-(len(runs) - done) // jobs)
+                per_round = minutes * 60 if minutes else elapsed / max(done / jobs, 1e-9)
+                print(
+                    f"done {done}/{len(runs)}: {name} seed {seed}; {elapsed / 60:.1f} min so "
+                    f"far, about {rounds_left * per_round / 60:.1f} min left",
+                    file=sys.stderr,
+                    flush=True,
+                )
+            time.sleep(0.5)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+        for _, _, _, proc, _ in active:
+            proc.terminate()
+        for _, _, _, proc, log in active:
+            try:
+                proc.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+            log.close()
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = ArgumentParser(
         prog="python -m experiments.curves", description=__doc__.split("\n\n")[0]
     )
-    parser.add_argument("--figure", required=True, choices=sorted(FIGURES))
+    parser.add_argument(
+        "--figure", required=True, choices=sorted(FIGURES), help="3a: algorithms, 3b: schemes"
+    )
     budget = parser.add_mutually_exclusive_group()
-    budget.add_argument("--budget-minutes", type=float, default=None)
-    budget.add_argument("--budget-episodes", type=int, default=None)
-    parser.add_argument("--seeds", type=int, default=3)
+    budget.add_argument(
+        "--budget-minutes", type=float, default=None, help="training minutes per run (default 10)"
+    )
+    budget.add_argument("--budget-episodes", type=int, default=None, help="episodes per run")
+    parser.add_argument("--seeds", type=int, default=3, help="training seeds per method")
     parser.add_argument("--jobs", type=int, default=2, help="training processes at a time")
-    parser.add_argument("--out", default="results/curves")
-    parser.add_argument("--scenario", default="scenarios/paper.yaml")
-    parser.add_argument("--eval-every-episodes", type=int, default=400)
+    parser.add_argument("--out", default="results/curves", help="folder for runs and figures")
+    parser.add_argument("--scenario", default="scenarios/paper.yaml", help="scenario YAML")
+    parser.add_argument(
+        "--eval-every-episodes", type=int, default=400, help="a validation point every N episodes"
+    )
     args = parser.parse_args(argv)
     if args.budget_minutes is None and args.budget_episodes is None:
         args.budget_minutes = 10.0
-    if args.seeds < 1 or args.jobs < 1:
-        raise ValueError("--seeds and --jobs: must be >= 1")
+    if args.budget_minutes is not None and not args.budget_minutes > 0:
+        raise ValueError(f"--budget-minutes: must be > 0, got {args.budget_minutes}")
+    if args.budget_episodes is not None and args.budget_episodes < 1:
+        raise ValueError(f"--budget-episodes: must be >= 1, got {args.budget_episodes}")
+    if args.seeds < 1 or args.jobs < 1 or args.eval_every_episodes < 1:
+        raise ValueError("--seeds, --jobs and --eval-every-episodes: must be >= 1")
+    from env.scenario import load_scenario
+
+    load_scenario(args.scenario)  # a bad scenario is one line here, not in every train.log
     out = Path(args.out) / f"figure{args.figure}"
     out.mkdir(parents=True, exist_ok=True)
     budget = (
@@ -101,24 +171,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 *([] if algo == "maddpg" else VALUE_OPTIONS),
             ]  # fmt: skip
             runs.append((name, seed, run_dir, command))
-    pending, active = list(runs), []
-    while pending or active:
-        while pending and len(active) < args.jobs:
-            name, seed, run_dir, command = pending.pop(0)
-            run_dir.mkdir(parents=True, exist_ok=True)
-            log = open(run_dir / "train.log", "w")
-            active.append((name, seed, subprocess.Popen(command, stdout=log, stderr=log), log))
-            print(f"started {name} seed {seed}", file=sys.stderr, flush=True)
-        for item in list(active):
-            name, seed, proc, log = item
-            if proc.poll() is not None:
-                log.close()
-                active.remove(item)
-                status = "done" if proc.returncode == 0 else f"FAILED ({proc.returncode})"
-                print(f"{status}: {name} seed {seed}", file=sys.stderr, flush=True)
-                if proc.returncode != 0:
-                    raise RuntimeError(f"training {name} seed {seed} failed; see its train.log")
-        time.sleep(0.5)
+    train_all(runs, args.jobs, args.budget_minutes)
 
     curves, summary = {}, {}
     with open(out / "curves.csv", "w", newline="") as f:
@@ -140,6 +193,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 "episodes_mean": float(np.mean([e[-1] for e, _ in per_seed if len(e)])),
                 "seeds": len(finals),
             }
+    from experiments import figures
+
     title = {"3a": "Figure 3(a): algorithms (TAPC)", "3b": "Figure 3(b): schemes (HC-QMIX)"}
     figures.plot_curves(curves, out / "curves.png", title[args.figure])
     summary_path = out / "summary.json"

@@ -1,5 +1,6 @@
 """Figures of the comparison (matplotlib, Agg): trajectories (Figure 5 style), association and
-power over time (Figure 4 style), gap per method, solver time against decision latency."""
+power over time (Figure 4 style), gap per method, solver time against decision latency, and
+learning curves. Each says what it shows in its title, axes and legend."""
 
 from __future__ import annotations
 
@@ -10,97 +11,151 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.colors import ListedColormap  # noqa: E402
+from matplotlib.lines import Line2D  # noqa: E402
 
 from env import Plan  # noqa: E402
+
+
+def label(method: str) -> str:
+    """A readable name for a method of the comparison (its internal name otherwise)."""
+    fixed = {
+        "bcd_sca": "BCD/SCA (centralized)",
+        "hover_centres": "hover at k-means centres",
+        "hover_start": "hover at the starts",
+        "local_rule": "local rule",
+        "local_rule_full_sensing": "local rule, full sensing",
+    }
+    if method in fixed:
+        return fixed[method]
+    text = method.replace("hc_qmix_", "HC-QMIX ").replace("_paper", "")
+    for scheme in ("fdma_tac", "tapc", "tpc", "tc"):
+        text = text.replace(scheme, scheme.upper().replace("_", "-"))
+    return text.replace("_no_advice", ", paper method").replace("_full_sensing", ", full sensing")
+
+
+def _microseconds(us: float) -> str:
+    if us >= 1e6:
+        return f"{us / 1e6:.2g} s"
+    if us >= 1e3:
+        return f"{us / 1e3:.3g} ms"
+    return f"{us:.3g} us"
 
 
 def plot_trajectories(
     plans: dict[str, Plan], area: float, path: str | Path, title: str = ""
 ) -> Path:
-    """Side-by-side UAV trajectories, GUs marked, starts (o) and ends (x) shown."""
-    fig, axes = plt.subplots(1, len(plans), figsize=(4.2 * len(plans), 4.2), squeeze=False)
+    """One panel per plan: GUs (triangles, numbered), each UAV's path from its start (circle)
+    to its end (cross)."""
+    fig, axes = plt.subplots(1, len(plans), figsize=(4.4 * len(plans), 4.8), squeeze=False)
     for ax, (name, plan) in zip(axes[0], plans.items(), strict=True):
-        ax.scatter(*plan.user_xy.T, marker="^", s=70, c="k", label="GU", zorder=3)
+        ax.scatter(*plan.user_xy.T, marker="^", s=90, c="k", zorder=3)
         for m, (x, y) in enumerate(plan.user_xy):
-            ax.annotate(f"GU{m + 1}", (x, y), textcoords="offset points", xytext=(4, 4), fontsize=7)
+            ax.annotate(str(m + 1), (x, y), textcoords="offset points", xytext=(5, -10), fontsize=8)
         for u in range(plan.num_uavs):
             path_xy = np.vstack([plan.uav_start[u], plan.uav_xy[:, u]])
-            (line,) = ax.plot(*path_xy.T, lw=1.4, label=f"UAV{u + 1}")
-            ax.plot(*plan.uav_start[u], "o", color=line.get_color())
+            (line,) = ax.plot(*path_xy.T, lw=1.4, label=f"UAV {u + 1}")
+            ax.plot(*plan.uav_start[u], "o", color=line.get_color(), ms=6)
             ax.plot(*plan.uav_xy[-1, u], "x", color=line.get_color(), ms=8, mew=2)
-        ax.set(
-            xlim=(0, area),
-            ylim=(0, area),
-            aspect="equal",
-            title=name,
-            xlabel="x (m)",
-            ylabel="y (m)",
-        )
-    axes[0][0].legend(fontsize=7, loc="upper left")
+        ax.set(xlim=(0, area), ylim=(0, area), aspect="equal", title=name, xlabel="x (m)")
+        ax.set_ylabel("y (m)")
+    markers = [
+        Line2D([], [], marker="^", ls="", color="k", label="GU (number)"),
+        Line2D([], [], marker="o", ls="", color="gray", label="UAV start"),
+        Line2D([], [], marker="x", ls="", color="gray", mew=2, label="UAV end"),
+    ]
+    handles, _ = axes[0][0].get_legend_handles_labels()
+    entries = handles + markers
+    columns = min(len(entries), 4 * len(plans))
+    rows = -(-len(entries) // columns)
+    fig.legend(handles=entries, loc="lower center", ncol=columns, fontsize=8)
     if title:
         fig.suptitle(title)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.045 * rows + 0.02 / len(plans), 1, 1))
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return Path(path)
 
 
 def plot_association_power(plans: dict[str, Plan], p_max: float, path: str | Path) -> Path:
-    """Per method, the UAV each GU asks for (top) and its power (bottom) over the slots."""
-    fig, axes = plt.subplots(2, len(plans), figsize=(4.6 * len(plans), 5.2), squeeze=False)
+    """Per plan, two maps over GUs (rows) and slots (columns): the UAV each GU asks for (one
+    colour per UAV, white = none) and its power as a share of Pmax."""
+    fig, axes = plt.subplots(
+        2, len(plans), figsize=(4.8 * len(plans), 4.6), squeeze=False, constrained_layout=True
+    )
     for col, (name, plan) in enumerate(plans.items()):
-        t = np.arange(1, plan.horizon + 1)
-        for m in range(plan.num_users):
-            axes[0][col].step(
-                t, plan.association[:, m] + 0.06 * m, where="mid", lw=1, label=f"GU{m + 1}"
-            )
-            axes[1][col].step(t, plan.power[:, m] / p_max + 0.015 * m, where="mid", lw=1)
-        axes[0][col].set(
-            title=name, ylabel="associated UAV (0 = none)", yticks=range(plan.num_uavs + 1)
-        )
-        axes[1][col].set(xlabel="slot", ylabel="power / Pmax")
-    axes[0][0].legend(fontsize=7, ncol=2)
-    fig.tight_layout()
+        u, m = plan.num_uavs, plan.num_users
+        colours = ListedColormap(["white", *plt.get_cmap("tab10").colors[:u]])
+        extent = (0.5, plan.horizon + 0.5, m + 0.5, 0.5)
+        image = axes[0][col].imshow(
+            plan.association.T, aspect="auto", cmap=colours, vmin=-0.5, vmax=u + 0.5,
+            interpolation="nearest", extent=extent,
+        )  # fmt: skip
+        axes[0][col].set(title=name, ylabel="GU", yticks=range(1, m + 1))
+        bar = fig.colorbar(image, ax=axes[0][col], ticks=range(u + 1))
+        bar.set_label("asks UAV (0 = none)")
+        power = axes[1][col].imshow(
+            plan.power.T / p_max, aspect="auto", cmap="viridis", vmin=0, vmax=1,
+            interpolation="nearest", extent=extent,
+        )  # fmt: skip
+        axes[1][col].set(xlabel="slot", ylabel="GU", yticks=range(1, m + 1))
+        fig.colorbar(power, ax=axes[1][col]).set_label("power / Pmax")
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return Path(path)
 
 
-def plot_gaps(summary: dict[str, dict], path: str | Path) -> Path:
-    """Mean gap to the solver and to the upper bound per method, with the spread over seeds."""
-    names = list(summary)
-    x = np.arange(len(names))
-    fig, ax = plt.subplots(figsize=(1.3 * len(names) + 2, 3.6))
-    for offset, key, label in (
+def plot_gaps(summary: dict[str, dict], path: str | Path, seeds: str = "") -> Path:
+    """Per method, the mean gap of its Gamma_f to the solver's and to the certified bound, with
+    the spread over seeds; best first."""
+    names = sorted(summary, key=lambda n: summary[n]["gap_to_solver"]["mean"])
+    y = np.arange(len(names))
+    fig, ax = plt.subplots(figsize=(7.5, 0.42 * len(names) + 2.0))
+    for offset, key, text in (
         (-0.2, "gap_to_solver", "gap to BCD/SCA"),
-        (0.2, "gap_to_bound", "gap to upper bound"),
+        (0.2, "gap_to_bound", "gap to the certified upper bound"),
     ):
-        means = [summary[n][key]["mean"] for n in names]
-        stds = [summary[n][key]["std"] for n in names]
-        ax.bar(x + offset, means, 0.4, yerr=stds, capsize=3, label=label)
-    ax.axhline(0, color="k", lw=0.8)
-    ax.set_xticks(x, names, rotation=20, ha="right")
-    ax.set_ylabel("1 - Gamma_f / reference")
-    ax.legend(fontsize=8)
+        means = [100 * summary[n][key]["mean"] for n in names]
+        stds = [100 * summary[n][key]["std"] for n in names]
+        ax.barh(y + offset, means, 0.4, xerr=stds, capsize=3, label=text)
+    ax.axvline(0, color="k", lw=0.8)
+    ax.set_yticks(y, [label(n) for n in names])
+    ax.invert_yaxis()
+    ax.set_xlabel("1 - Gamma_f / reference (%)")
+    ax.set_title("Gap to the centralized plan" + (f", {seeds}" if seeds else ""))
+    ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=2)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return Path(path)
 
 
-def plot_timing(timing: dict[str, float], path: str | Path) -> Path:
-    """Solver wall time per scenario against MARL decision latency, on a log axis (seconds)."""
-    names = list(timing)
-    fig, ax = plt.subplots(figsize=(6, 3.2))
-    ax.barh(
-        names,
-        [timing[n] for n in names],
-        color=["tab:red" if "solver" in n else "tab:blue" for n in names],
+def plot_timing(solver_s: float, latency: dict[str, dict[str, float]], path: str | Path) -> Path:
+    """Per MARL policy, one agent's decision and a whole team's slot (numpy executor on board,
+    and torch), against one BCD/SCA solve (a vertical line), on a log axis."""
+    names = list(latency)
+    y = np.arange(len(names))
+    fig, ax = plt.subplots(figsize=(8, 0.5 * len(names) + 2.4))
+    kinds = (
+        ("numpy_agent_us", "one agent (numpy, on board)", "o"),
+        ("numpy_team_slot_us", "team slot (numpy)", "s"),
+        ("team_slot_us", "team slot (torch)", "D"),
+    )
+    for key, text, marker in kinds:
+        ax.scatter([latency[n][key] for n in names], y, marker=marker, label=text, zorder=3)
+    solver_us = solver_s * 1e6
+    ax.axvline(
+        solver_us, color="tab:red", lw=2, label=f"one BCD/SCA solve ({_microseconds(solver_us)})"
     )
     ax.set_xscale("log")
-    ax.set_xlabel("seconds (log)")
-    for i, n in enumerate(names):
-        ax.text(timing[n], i, f" {timing[n]:.3g} s", va="center", fontsize=8)
+    ax.set_yticks(y, [label(n) for n in names])
+    ax.invert_yaxis()
+    ticks = [10.0**k for k in range(1, 8, 2)]
+    ax.set_xticks(ticks, [_microseconds(t) for t in ticks])
+    ax.grid(axis="x", alpha=0.3)
+    ax.set_xlabel("time per decision (batch 1, one CPU thread; log scale)")
+    ax.set_title("Decision time against one centralized solve")
+    ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=2)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

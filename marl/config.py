@@ -40,6 +40,7 @@ class RunConfig:
     seed: int = 0
     """seeds torch, numpy and the run's stream of training layouts"""
     device: str = "cpu"
+    """torch device for the networks and updates: cpu, cuda or cuda:N"""
     threads: int = 0
     """torch CPU threads (0 = torch's default)"""
     eval_every_episodes: int = 400
@@ -50,6 +51,7 @@ class RunConfig:
     """write the checkpoint at least this often (also after the first collection and at
     every evaluation)"""
     run_dir: str = "runs/hc_qmix"
+    """where the checkpoint, metrics.csv and TensorBoard logs go (one run per directory)"""
     resume: bool = False
     """continue the run in run_dir from its checkpoint (same settings; only the run length may
     change)"""
@@ -84,10 +86,15 @@ class LearnerConfig:
     lr: float = 5e-4
     """Adam learning rate"""
     gamma: float = 0.99
+    """discount factor of the TD targets"""
     buffer_episodes: int = 2000
+    """replay buffer capacity in whole episodes (the oldest are overwritten)"""
     batch_episodes: int = 32
+    """episodes per gradient update"""
     epsilon_start: float = 1.0
+    """exploration rate at the first slot"""
     epsilon_end: float = 0.05
+    """exploration rate after the anneal"""
     epsilon_anneal_slots: int = 200_000
     """epsilon falls linearly over this many collected slots (summed over parallel envs)"""
     # PyMARL's defaults where the paper is silent.
@@ -101,6 +108,7 @@ class LearnerConfig:
     """copy the online networks to the targets every this many collected episodes
     (value-decomposition family; MADDPG's targets follow by soft updates)"""
     grad_clip: float = 10.0
+    """clip the gradient's global norm to this"""
     # Named departures, measured on this machine (docs/results.md says which helped).
     td_lambda: float = 0.0
     """0 = one-step targets as in eq. (26); > 0 = TD(lambda) targets (PyMARL's q_lambda;

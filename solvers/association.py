@@ -18,8 +18,7 @@ from scipy.optimize import linear_sum_assignment
 
 from env import Scenario
 from policies.reference import centre_trajectory, channel_gains, nearest_matching, route
-
-ASSOCIATIONS = ("visit", "pf", "nearest")
+from solvers.settings import ASSOCIATIONS
 
 
 def interference_free_rate(scenario: Scenario, uav_xy: np.ndarray, users: np.ndarray) -> np.ndarray:

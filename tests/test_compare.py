@@ -1,6 +1,7 @@
 """The comparison on tiny: every method and column, JSON, zero self-gap, figures, feasibility,
 and both notebooks executed."""
 
+import importlib.util
 import json
 import os
 from pathlib import Path
@@ -9,7 +10,7 @@ import nbformat
 import pytest
 from nbclient import NotebookClient
 
-from experiments.compare import (
+from experiments.comparison import (
     COLUMNS,
     RULE,
     RULE_FULL,
@@ -17,7 +18,7 @@ from experiments.compare import (
     run_comparison,
     write_outputs,
 )
-from marl.train import Trainer
+from marl.trainer import Trainer
 
 from .conftest import ROOT, run_module, small_config
 
@@ -102,9 +103,58 @@ def test_notebooks_execute(name, tiny_checkpoint, tmp_path, monkeypatch):
     monkeypatch.setenv("UPLINK_CHECKPOINT", str(tiny_checkpoint))
     monkeypatch.setenv("UPLINK_OUT", str(tmp_path / "nb"))
     nb = nbformat.read(ROOT / "notebooks" / f"{name}.ipynb", as_version=4)
-    assert all(not c.get("outputs") for c in nb.cells if c.cell_type == "code")  # stripped in git
+    for cell in nb.cells:  # run from scratch, not on top of the stored outputs
+        if cell.cell_type == "code":
+            cell.outputs = []
     NotebookClient(
         nb, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(ROOT)}}
     ).execute()
-    assert any(c.get("outputs") for c in nb.cells if c.cell_type == "code")
+    assert all(c.get("outputs") for c in nb.cells if c.cell_type == "code")
     assert os.listdir(tmp_path / "nb")
+
+
+def _executor():
+    spec = importlib.util.spec_from_file_location("execute", ROOT / "notebooks" / "execute.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.mark.parametrize("name", ["gap_and_latency", "paper_figures"])
+def test_notebooks_are_stored_with_their_figures_from_the_current_code(name):
+    nb = nbformat.read(ROOT / "notebooks" / f"{name}.ipynb", as_version=4)
+    code = [c for c in nb.cells if c.cell_type == "code"]
+    assert all(c.get("outputs") for c in code), "a code cell has no output"
+    images = [o for c in code for o in c.outputs if "image/png" in o.get("data", {})]
+    assert images, "no figure is stored"
+    stored = nb.metadata.get("uav_uplink", {}).get("source_digest")
+    assert stored == _executor().source_digest(nb), (
+        "the stored outputs come from other code: run `python notebooks/execute.py`"
+    )
+
+
+def test_a_policy_of_another_scenario_says_what_to_do_and_no_marl_runs_without_one(tmp_path):
+    args = ["--scenario", "scenarios/tiny.yaml", "--seeds", "0", "--out", str(tmp_path)]
+    proc = run_module("experiments.compare", *args)  # the shipped policy is for the paper's
+    assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1
+    assert "num_uavs" in proc.stderr and "--checkpoint" in proc.stderr
+    assert "--no-marl" in proc.stderr
+    proc = run_module("experiments.compare", *args, "--no-marl", "--json")
+    assert proc.returncode == 0, proc.stderr
+    assert set(json.loads(proc.stdout)["summary"]) == {
+        SOLVER, RULE, RULE_FULL, "hover_centres", "hover_start"
+    }  # fmt: skip
+
+
+def test_any_plan_file_is_drawn(tmp_path):
+    plan = tmp_path / "plan.npz"
+    assert (
+        run_module("solvers.bcd_sca", "--scenario", "scenarios/tiny.yaml", "--out", plan).returncode
+        == 0
+    )
+    proc = run_module(
+        "experiments.plot", "--scenario", "scenarios/tiny.yaml", "--plan", plan, "--out", tmp_path
+    )
+    assert proc.returncode == 0, proc.stderr
+    for name in ("trajectories.png", "association_power.png"):
+        assert (tmp_path / name).stat().st_size > 10_000

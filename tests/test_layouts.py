@@ -7,6 +7,8 @@ from env import Scenario, ScenarioError, Split, UplinkEnv, draw_layout, sample_l
 from env.layouts import layout_rng
 from policies.reference import hover_at_start_plan
 
+from .conftest import run_module
+
 
 def test_the_env_the_scenario_and_the_reference_plans_share_one_layout(paper):
     seeds = [1000, 1001, 1002]
@@ -50,3 +52,21 @@ def test_an_impossible_layout_is_one_clear_error_not_a_hang():
         draw_layout(impossible, 0)
     with pytest.raises(ValueError, match="seed"):
         draw_layout(Scenario(), -1)
+
+
+@pytest.mark.parametrize(
+    "module, args",
+    [
+        ("solvers.bcd_sca", []),
+        ("marl.evaluate", ["--local-rule", "--episodes", "2"]),
+        ("marl.train", ["--episodes", "4"]),
+    ],
+)
+def test_every_command_refuses_an_impossible_layout_in_one_line(tmp_path, module, args):
+    scenario = tmp_path / "impossible.yaml"
+    scenario.write_text("num_uavs: 3\narea: 10\nmin_distance: 100\n")
+    extra = ["--run-dir", str(tmp_path / "run")] if module == "marl.train" else []
+    proc = run_module(module, "--scenario", scenario, *args, *extra)
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "min_distance = 100 m" in lines[0]

@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from env import Scenario, UplinkEnv
-from marl.evaluate import local_rule_plans, play_layouts, summarize
+from marl.execution import local_rule_plans, play_layouts, summarize
 from marl.rollout import RuleActor, availability, run_episodes
 from policies.local_rule import LocalRule
 

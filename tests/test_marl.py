@@ -15,12 +15,12 @@ from env import Scenario, Split, UplinkEnv, physics, sample_layouts
 from marl.buffer import EpisodeBuffer
 from marl.checkpoint import CheckpointError, load_checkpoint
 from marl.config import InputConfig, LearnerConfig, TrainConfig
-from marl.evaluate import load_policy, rollout_plans
+from marl.execution import load_policy, rollout_plans
 from marl.inputs import AgentInputs
 from marl.learner import ValueDecompositionLearner, agent_q_values, build_agents, build_mixer
 from marl.mixers import QMixer, count_mixing_networks
 from marl.rollout import Team, run_episodes
-from marl.train import Trainer
+from marl.trainer import Trainer
 
 from .conftest import ROOT, run_module, small_config
 

@@ -114,3 +114,49 @@ def test_cli_prints_json_and_reports_bad_files(tmp_path, tiny):
     bad = run_cli("--scenario", "scenarios/tiny.yaml", "--plan", str(tmp_path / "none.npz"))
     assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1
     assert "does not exist" in bad.stderr
+
+
+@pytest.mark.parametrize(
+    "arrays, message",
+    [
+        ({"association": np.ones((20, 3), dtype=bool)}, "association: expected integers"),
+        ({"power": np.full((20, 3), 0.1 + 0.1j)}, "power: expected real powers"),
+        ({"power": np.array(["x"] * 60).reshape(20, 3)}, "got a <U1 array of shape [20, 3]"),
+    ],
+)
+def test_booleans_complex_numbers_and_text_are_refused_without_dumping_them(tiny, arrays, message):
+    fields = hover_plan(tiny).arrays() | arrays
+    with pytest.raises(PlanError) as info:
+        Plan(**fields)
+    assert message in str(info.value) and len(str(info.value)) < 200
+
+
+def test_a_file_that_claims_a_huge_array_is_refused_before_reading_it(tmp_path, tiny):
+    import zipfile
+
+    path = tmp_path / "crafted.npz"
+    arrays = hover_plan(tiny).arrays()
+    del arrays["uav_xy"]
+    np.savez(path, **arrays)
+    header = {"descr": "<f8", "fortran_order": False, "shape": (200_000, 100_000, 2)}
+    with zipfile.ZipFile(path, "a") as archive, archive.open("uav_xy.npy", "w") as member:
+        np.lib.format.write_array_header_1_0(member, header)
+        member.write(b"\0" * 64)  # 1 KB on disk, 298 GiB if read
+    with pytest.raises(PlanError, match="claims shape \\[200000, 100000, 2\\]"):
+        load_plan(path, tiny)
+    with pytest.raises(PlanError, match="more than the largest allowed plan"):
+        load_plan(path)
+
+
+def test_cli_exit_status_says_whether_the_plan_is_feasible(tmp_path, tiny):
+    plan = hover_plan(tiny)
+    bad = Plan(**(plan.arrays() | {"power": np.full(plan.power.shape, 10.0)}))
+    bad.save(tmp_path / "bad.npz")
+    proc = run_cli("--scenario", "scenarios/tiny.yaml", "--plan", str(tmp_path / "bad.npz"))
+    assert proc.returncode == 1 and "power: outside [0, Pmax" in proc.stdout
+    # Without --scenario a plan would be scored against some other scenario: refused.
+    plan.save(tmp_path / "p.npz")
+    proc = run_cli("--plan", str(tmp_path / "p.npz"))
+    assert proc.returncode == 2 and "--scenario" in proc.stderr
+    proc = run_cli("--scenario", "scenarios/paper.yaml", "--plan", str(tmp_path / "p.npz"))
+    assert proc.returncode == 1 and "the plan has num_uavs = 2, the scenario 4" in proc.stdout

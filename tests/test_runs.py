@@ -9,11 +9,11 @@ import time
 import pytest
 import torch
 
-from marl import train as train_module
+from marl import trainer as train_module
 from marl.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
-from marl.evaluate import load_policy
+from marl.execution import load_policy
 from marl.run_dir import RunDirError
-from marl.train import Trainer
+from marl.trainer import Trainer
 
 from .conftest import ROOT, run_module, small_config
 
@@ -98,6 +98,9 @@ def test_a_second_training_into_a_busy_run_dir_says_who_holds_it(tmp_path):
     proc = start_background_run(run)
     try:
         wait_for(run / ".lock")
+        with pytest.raises(RunDirError, match=f"in use by pid {proc.pid}"):
+            Trainer(small_config(tmp_path, run_dir=str(run), overwrite=True)).run()
+        wait_for(run / "checkpoint.pt")
         with pytest.raises(RunDirError, match=f"in use by pid {proc.pid}"):
             Trainer(small_config(tmp_path, run_dir=str(run), overwrite=True)).run()
     finally:

@@ -2,7 +2,7 @@
 
 import pytest
 
-from marl.evaluate import check_compatible, load_policy, rollout_plans
+from marl.execution import check_compatible, load_policy, rollout_plans
 
 from .conftest import ROOT
 

@@ -9,18 +9,19 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from env import UplinkEnv, evaluate_plan
+from env import UplinkEnv, evaluate_plan, load_plan, load_scenario
 from policies.reference import cluster_users, hover_at_centres_plan, hover_at_start_plan
 from solvers import convex
 from solvers.association import ASSOCIATIONS, candidate_trajectories, matching
-from solvers.bcd_sca import SolverSettings, solve_scenario, surrogate_value
+from solvers.bcd import solve_scenario, surrogate_value
 from solvers.bound import upper_bound_gbit
 from solvers.convex import BlockStats
 from solvers.links import LinkPlan, link_rates
 from solvers.power import build_power_block, power_step
+from solvers.settings import SolverSettings
 from solvers.trajectory import KM, build_trajectory_block, trajectory_step
 
-from .conftest import run_module
+from .conftest import ROOT, run_module
 
 
 def start_links(scenario, association="nearest", name="cycle-5"):
@@ -202,3 +203,35 @@ def test_bad_cli_input_gives_one_line_and_status_2(args, message):
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and message in lines[0]
+
+
+def test_the_cli_plans_the_layout_of_seed(tmp_path):
+    reports = {}
+    for seed in (3, 4):
+        out = tmp_path / f"plan{seed}.npz"
+        proc = run_cli("--scenario", "scenarios/tiny.yaml", "--seed", seed, "--out", out)
+        assert proc.returncode == 0, proc.stderr
+        reports[seed] = load_plan(out)
+    start, users = load_scenario(ROOT / "scenarios" / "tiny.yaml").replace(seed=3).layout()
+    assert np.array_equal(reports[3].user_xy, users) and np.array_equal(reports[3].uav_start, start)
+    assert not np.array_equal(reports[3].user_xy, reports[4].user_xy)
+
+
+def test_a_layout_without_a_feasible_start_or_too_large_is_one_line_and_no_file(tmp_path):
+    # Two UAVs that start 6 m apart beside one GU: every candidate start (fly to the GU and
+    # hover) brings them closer than min_distance = 5 m.
+    crowded = tmp_path / "crowded.yaml"
+    crowded.write_text(
+        "num_uavs: 2\nnum_users: 1\narea: 100\nhorizon: 5\nuav_start: [[50, 50], [56, 50]]\n"
+        "user_positions: [[53, 50]]\n"
+    )
+    large = tmp_path / "large.yaml"
+    large.write_text("num_uavs: 64\nhorizon: 10000\n")
+    for scenario, message in (
+        (crowded, "no feasible initial trajectory"),
+        (large, "the solver plans at most 20,000 UAV-slots"),
+    ):
+        out = tmp_path / "plan.npz"
+        proc = run_cli("--scenario", scenario, "--out", out)
+        assert proc.returncode == 2 and message in proc.stderr
+        assert len(proc.stderr.strip().splitlines()) == 1 and not out.exists()

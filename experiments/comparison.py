@@ -1,0 +1,300 @@
+"""The comparison behind `python -m experiments.compare` (the main job): every method on every
+seed's layout, all scored by the same evaluator; its table, CSV, JSON and figures.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import statistics
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+from env import Metrics, Plan, Scenario, evaluate_plan
+from env.scenario import to_dict
+from experiments import figures
+from marl.execution import (
+    check_compatible,
+    decision_latency,
+    load_policy,
+    local_rule_plans,
+    rollout_plans,
+)
+from policies.reference import hover_at_centres_plan, hover_at_start_plan
+from solvers.bcd import solve_scenario
+from solvers.bound import upper_bound_gbit
+from solvers.settings import SolverSettings
+
+SOLVER = "bcd_sca"
+RULE = "local_rule"
+RULE_FULL = "local_rule_full_sensing"
+COLUMNS = (
+    "fairness_weighted_gbit",
+    "total_gbit",
+    "final_jain",
+    "gap_to_solver",
+    "gap_to_bound",
+)
+
+
+@dataclasses.dataclass
+class Comparison:
+    scenario: Scenario
+    seeds: list[int]
+    rows: list[dict]  # one per (method, seed)
+    plans: dict[str, dict[int, Plan]]  # method -> seed -> plan
+    metrics: dict[str, dict[int, Metrics]]
+    solver_wall_s: dict[int, float]
+    latency: dict[str, dict[str, float]]  # MARL method -> latency figures (us)
+    training: dict[str, dict] = dataclasses.field(default_factory=dict)  # MARL method -> budget
+    summary: dict[str, dict] = dataclasses.field(default_factory=dict)
+
+
+def _stats(values: list[float]) -> dict[str, float]:
+    return {
+        "mean": statistics.mean(values),
+        "std": statistics.pstdev(values) if len(values) > 1 else 0.0,
+        "min": min(values),
+        "max": max(values),
+    }
+
+
+def shipped_checkpoints(main: str | Path, scenario: Scenario) -> dict[str, Path]:
+    """The main checkpoint plus every other compatible one beside it, named by file stem."""
+    main = Path(main)
+    found = {main.stem: main}
+    for path in sorted(main.parent.glob("*.pt")):
+        if path == main:
+            continue
+        try:
+            check_compatible(load_policy(path), scenario)
+        except ValueError:
+            continue
+        found[path.stem] = path
+    return found
+
+
+def run_comparison(
+    scenario: Scenario,
+    seeds: Sequence[int],
+    checkpoints: dict[str, str | Path],
+    solver_settings: SolverSettings | None = None,
+    progress: Callable[[str], None] = lambda line: None,
+) -> Comparison:
+    """Every method on every seed's layout, all scored by the same evaluator."""
+    seeds = list(seeds)
+    plans: dict[str, dict[int, Plan]] = {}
+    metrics: dict[str, dict[int, Metrics]] = {}
+    solver_wall: dict[int, float] = {}
+    bounds: dict[int, float] = {}
+
+    def record(method: str, seed: int, plan: Plan, m: Metrics) -> None:
+        plans.setdefault(method, {})[seed] = plan
+        metrics.setdefault(method, {})[seed] = m
+
+    for seed in seeds:
+        sc = scenario.replace(seed=seed)
+        result = solve_scenario(sc, solver_settings or SolverSettings())
+        solver_wall[seed] = result.wall_s
+        bounds[seed] = upper_bound_gbit(sc)
+        record(SOLVER, seed, result.plan, result.metrics)
+        for name, make in (
+            ("hover_centres", hover_at_centres_plan),
+            ("hover_start", hover_at_start_plan),
+        ):
+            plan = make(sc)
+            record(name, seed, plan, evaluate_plan(sc, plan))
+        progress(
+            f"seed {seed}: BCD/SCA {result.metrics.fairness_weighted_gbit:.1f} Gbit in "
+            f"{result.wall_s:.2f} s (bound {bounds[seed]:.1f})"
+        )
+    # The local rule under the scenario's sensing and seeing every entity (observation only:
+    # physics and scoring stay the scenario's): its price of partial observation.
+    # 1.5 x the side sees the whole square (the diagonal is 1.41 x) and, for the paper, is
+    # scenarios/paper_full_sensing.yaml's 3000 m.
+    full_sight = max(scenario.sense_range, 1.5 * scenario.area)
+    for name, sensing in ((RULE, None), (RULE_FULL, full_sight)):
+        for sc, plan, m in local_rule_plans(scenario, seeds, sensing):
+            record(name, sc.seed, plan, m)
+    latency: dict[str, dict[str, float]] = {}
+    training: dict[str, dict] = {}
+    for name, path in checkpoints.items():
+        start = time.perf_counter()
+        policy = load_policy(path)
+        for sc, plan, m in rollout_plans(policy, scenario, seeds):
+            record(name, sc.seed, plan, m)
+        latency[name] = decision_latency(policy, scenario)
+        training[name] = {
+            "algo": policy.config.run.algo,
+            "scheme": policy.config.run.scheme,
+            "episodes": int(policy.counters.get("episodes", 0)),
+            "minutes": policy.counters.get("wall_s", 0.0) / 60,
+        }
+        mean = statistics.mean(metrics[name][s].fairness_weighted_gbit for s in seeds)
+        elapsed = time.perf_counter() - start
+        progress(f"{name}: {mean:.1f} Gbit mean over {len(seeds)} seeds ({elapsed:.1f} s)")
+
+    rows = []
+    for method, per_seed in metrics.items():
+        for seed in seeds:
+            m = per_seed[seed]
+            reference = metrics[SOLVER][seed].fairness_weighted_gbit
+            rows.append(
+                {
+                    "method": method,
+                    "seed": seed,
+                    "fairness_weighted_gbit": m.fairness_weighted_gbit,
+                    "total_gbit": m.total_gbit,
+                    "final_jain": m.final_jain,
+                    "gap_to_solver": 1.0 - m.fairness_weighted_gbit / reference,
+                    "gap_to_bound": 1.0 - m.fairness_weighted_gbit / bounds[seed],
+                    "violations": len(m.violations),
+                    "collisions": m.collisions,
+                }
+            )
+    comparison = Comparison(scenario, seeds, rows, plans, metrics, solver_wall, latency, training)
+    comparison.summary = summarize(comparison)
+    return comparison
+
+
+def summarize(c: Comparison) -> dict[str, dict]:
+    out: dict[str, dict] = {}
+    solver_s = statistics.mean(c.solver_wall_s.values())
+    for method in c.metrics:
+        rows = [r for r in c.rows if r["method"] == method]
+        entry = {col: _stats([r[col] for r in rows]) for col in COLUMNS}
+        entry["plans_with_violations"] = sum(r["violations"] > 0 for r in rows)
+        if method == SOLVER:
+            entry["solver_wall_s"] = _stats(list(c.solver_wall_s.values()))
+        if method in c.latency:
+            lat = c.latency[method]
+            entry["agent_latency_us"] = lat["agent_us"]
+            entry["slot_latency_us"] = lat["team_slot_us"]
+            entry["deployed_agent_latency_us"] = lat["numpy_agent_us"]
+            entry["deployed_slot_latency_us"] = lat["numpy_team_slot_us"]
+            entry["training"] = c.training.get(method, {})
+            # How many team decisions fit in the time of one solve (torch and deployed numpy
+            # executors), and how many whole episodes of decisions.
+            entry["solver_time_over_slot_decision"] = solver_s / (lat["team_slot_us"] * 1e-6)
+            entry["solver_time_over_deployed_slot_decision"] = solver_s / (
+                lat["numpy_team_slot_us"] * 1e-6
+            )
+            entry["solver_time_over_episode_decisions"] = solver_s / (
+                lat["team_slot_us"] * 1e-6 * c.scenario.horizon
+            )
+        out[method] = entry
+    return out
+
+
+def format_table(c: Comparison) -> str:
+    width = max(32, *(len(m) for m in c.summary))
+    head = (
+        f"{'method':{width}s} {'Gamma_f Gbit':>16s} {'total Gbit':>11s} {'Jain':>6s} "
+        f"{'gap solver':>11s} {'gap bound':>10s} {'time per decision':>22s}"
+    )
+    lines = [head, "-" * len(head)]
+    for method, e in c.summary.items():
+        g = e["fairness_weighted_gbit"]
+        if method == SOLVER:
+            timing = f"{e['solver_wall_s']['mean']:.2f} s / episode"
+        elif "slot_latency_us" in e:
+            timing = f"{e['deployed_slot_latency_us']:.0f}/{e['slot_latency_us']:.0f} us / slot"
+        else:
+            timing = "-"
+        lines.append(
+            f"{method:{width}s} {g['mean']:8.1f} +- {g['std']:5.1f} "
+            f"{e['total_gbit']['mean']:11.1f} "
+            f"{e['final_jain']['mean']:6.3f} {100 * e['gap_to_solver']['mean']:10.1f}% "
+            f"{100 * e['gap_to_bound']['mean']:9.1f}% {timing:>22s}"
+        )
+    marl = [m for m in c.summary if "slot_latency_us" in c.summary[m]]
+    if marl:
+        lines.append("MARL time per slot: deployed numpy executor / torch, batch 1, one CPU thread")
+    for m in marl:
+        e = c.summary[m]
+        tr = e["training"]
+        lines.append(
+            f"{m}: {tr['algo']} {tr['scheme']}, trained {tr['episodes']:,} episodes in "
+            f"{tr['minutes']:.0f} min; one BCD/SCA solve takes as long as "
+            f"{e['solver_time_over_deployed_slot_decision']:,.0f} deployed team decisions "
+            f"({e['solver_time_over_slot_decision']:,.0f} with torch; "
+            f"{e['solver_time_over_episode_decisions']:,.0f} whole episodes with torch); "
+            f"one agent decides in {e['deployed_agent_latency_us']:.0f} us "
+            f"({e['agent_latency_us']:.0f} us with torch)"
+        )
+    return "\n".join(lines)
+
+
+def write_outputs(c: Comparison, out: str | Path) -> dict[str, Path]:
+    """CSV (per seed and summary), JSON and the four figures into `out`."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    files: dict[str, Path] = {}
+    with open(out / "per_seed.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, list(c.rows[0]))
+        writer.writeheader()
+        writer.writerows(c.rows)
+    files["per_seed_csv"] = out / "per_seed.csv"
+    with open(out / "summary.csv", "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(
+            [
+                "method",
+                *[f"{col}_{s}" for col in COLUMNS for s in ("mean", "std")],
+                "solver_wall_s_mean",
+                "agent_latency_us",
+                "slot_latency_us",
+                "deployed_agent_latency_us",
+                "deployed_slot_latency_us",
+            ]
+        )
+        for method, e in c.summary.items():
+            writer.writerow(
+                [
+                    method,
+                    *[e[col][s] for col in COLUMNS for s in ("mean", "std")],
+                    e.get("solver_wall_s", {}).get("mean", ""),
+                    e.get("agent_latency_us", ""),
+                    e.get("slot_latency_us", ""),
+                    e.get("deployed_agent_latency_us", ""),
+                    e.get("deployed_slot_latency_us", ""),
+                ]
+            )
+    files["summary_csv"] = out / "summary.csv"
+    (out / "comparison.json").write_text(json.dumps(to_json(c), indent=2))
+    files["json"] = out / "comparison.json"
+    # The figures show the solver, the main policy (the first MARL method) and the local rule
+    # on the first seed: the centralized plan, the learned one and the hand-written one.
+    seed = c.seeds[0]
+    shown_methods = [SOLVER, *list(c.latency)[:1], RULE]
+    shown = {
+        f"{figures.label(m)}: {c.metrics[m][seed].fairness_weighted_gbit:.0f} Gbit": c.plans[m][
+            seed
+        ]
+        for m in shown_methods
+    }
+    files["trajectories"] = figures.plot_trajectories(
+        shown, c.scenario.area, out / "trajectories.png", f"layout seed {seed}"
+    )
+    files["association_power"] = figures.plot_association_power(
+        shown, c.scenario.p_max, out / "association_power.png"
+    )
+    seeds = f"seeds {c.seeds[0]}-{c.seeds[-1]}" if len(c.seeds) > 1 else f"seed {seed}"
+    files["gaps"] = figures.plot_gaps(c.summary, out / "gaps.png", seeds)
+    if c.latency:
+        solver_s = statistics.mean(c.solver_wall_s.values())
+        files["timing"] = figures.plot_timing(solver_s, c.latency, out / "timing.png")
+    return files
+
+
+def to_json(c: Comparison) -> dict:
+    return {
+        "scenario": to_dict(c.scenario),
+        "seeds": c.seeds,
+        "summary": c.summary,
+        "rows": c.rows,
+        "solver_wall_s": c.solver_wall_s,
+        "latency_us": c.latency,
+    }

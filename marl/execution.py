@@ -1,0 +1,187 @@
+"""Distributed execution of a trained policy (or the local rule) on evaluation layouts, every
+episode recorded as a plan and scored by `env.evaluate_plan`; decision latency on one CPU
+thread. `python -m marl.evaluate` is its command line.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import statistics
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from env import Metrics, Plan, Scenario, UplinkEnv, evaluate_plan
+from env.scenario import from_dict
+from marl.checkpoint import CheckpointError, describe_load_error, load_checkpoint
+from marl.config import TrainConfig
+from marl.deploy import NumpyAgent
+from marl.inputs import AgentInputs, effective_inputs
+from marl.learner import build_agents
+from marl.rollout import Actor, RuleActor, Team, run_episodes
+from policies.local_rule import LocalRule
+
+
+@dataclasses.dataclass
+class Policy:
+    """A trained team ready for distributed execution."""
+
+    team: Team
+    config: TrainConfig
+    trained_on: Scenario
+    counters: dict[str, float] = dataclasses.field(default_factory=dict)
+    """the training budget it took: episodes, updates, wall_s (seconds)"""
+
+    def make_env(self, scenario: Scenario, num_envs: int) -> UplinkEnv:
+        return UplinkEnv(scenario, num_envs, self.config.run.scheme)
+
+
+def load_policy(path: str | Path) -> Policy:
+    data = load_checkpoint(path)
+    try:
+        config = TrainConfig.from_dict(data["config"])
+        trained_on = from_dict(data["scenario"])
+        env = UplinkEnv(trained_on, 1, config.run.scheme)
+        inputs = AgentInputs(env, effective_inputs(config))
+        agents = build_agents(inputs, env.layout, config.learner.hidden)
+        agents.load_state_dict(data["agents"])
+    except KeyError as exc:
+        raise CheckpointError(f"{path}: not a policy checkpoint, it lacks {exc}") from None
+    except (RuntimeError, TypeError, ValueError) as exc:
+        raise CheckpointError(
+            f"{path}: checkpoint content does not fit ({describe_load_error(exc)})"
+        ) from None
+    agents.eval()
+    team = Team(agents, inputs.inputs)
+    return Policy(team, config, trained_on, dict(data.get("counters", {})))
+
+
+def check_compatible(policy: Policy, scenario: Scenario) -> None:
+    t = policy.trained_on
+    for key in ("num_uavs", "num_users", "power_levels", "hover_action"):
+        if getattr(t, key) != getattr(scenario, key):
+            raise ValueError(
+                f"scenario {key} = {getattr(scenario, key)} but the policy was trained with "
+                f"{key} = {getattr(t, key)}"
+            )
+
+
+def rollout_plans(
+    policy: Policy, scenario: Scenario, seeds: Sequence[int]
+) -> list[tuple[Scenario, Plan, Metrics]]:
+    """Greedy episodes on the layouts of `seeds`; each (seed's scenario, plan, metrics)."""
+    check_compatible(policy, scenario)
+    # The policy observes with the sensing range it was trained with (e.g. full sensing);
+    # the physics, and the scoring, are the scenario's.
+    sensing = scenario.replace(sense_range=policy.trained_on.sense_range)
+    return play_layouts(policy.make_env(sensing, len(seeds)), policy.team, scenario, seeds)
+
+
+def local_rule_plans(
+    scenario: Scenario, seeds: Sequence[int], sense_range: float | None = None
+) -> list[tuple[Scenario, Plan, Metrics]]:
+    """The local rule (TAPC) on the layouts of `seeds`, observing with `sense_range`
+    (default: the scenario's); physics and scoring stay the scenario's."""
+    sensing = scenario if sense_range is None else scenario.replace(sense_range=sense_range)
+    env = UplinkEnv(sensing, num_envs=len(seeds), scheme="tapc")
+    return play_layouts(env, RuleActor(env), scenario, seeds)
+
+
+def play_layouts(
+    env: UplinkEnv, team: Actor, scenario: Scenario, seeds: Sequence[int]
+) -> list[tuple[Scenario, Plan, Metrics]]:
+    """`team` plays one episode of `env` (built with len(seeds) envs) on each seed's layout;
+    each plan is scored against the seed's scenario."""
+    scenarios = [scenario.replace(seed=s) for s in seeds]
+    run_episodes(env, team, seed=list(seeds))
+    out = []
+    for b, sc in enumerate(scenarios):
+        plan = env.plan(b)
+        out.append((sc, plan, evaluate_plan(sc, plan)))
+    return out
+
+
+def _median_us(step, repeats: int) -> float:
+    for _ in range(20):
+        step()
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        step()
+        times.append(time.perf_counter() - start)
+    return statistics.median(times) * 1e6
+
+
+def decision_latency(policy: Policy, scenario: Scenario, repeats: int = 300) -> dict[str, float]:
+    """Median microseconds of one agent's decision (batch 1, one CPU thread) and of a whole
+    team's slot (every agent's decision, one after another), for the torch networks and for
+    the numpy executor a deployed agent would run (`marl.deploy`). A policy advised by the
+    local rule also runs the rule on board (numpy, in both): its time is included."""
+    env = policy.make_env(scenario, 1)
+    out = env.reset(seed=0)
+    obs, _ = AgentInputs(env, policy.team.inputs).observe(out)
+    rule = LocalRule(env.scenario, env.scheme) if policy.team.inputs.rule_advice else None
+    raw = {"uav": out.uav_obs[0].numpy(), "user": out.user_obs[0].numpy()}
+    agents = list(policy.team.agents.items())
+    deployed = {kind: NumpyAgent(net) for kind, net in agents}
+    obs = {kind: obs[kind][0] for kind, _ in agents}
+    obs_np = {kind: obs[kind].numpy() for kind, _ in agents}
+
+    def advice(kind: str, i: int):
+        """The advice input's cost: the rule on the agent's own observation and memory."""
+        if rule is None:
+            return lambda: None
+        x = raw[kind][i]
+        if kind == "uav":
+            memory, last = rule.initial_memory(), np.array(-1)
+            return lambda: rule.uav_actions(x, last, memory)
+        return lambda: rule.user_actions(x)
+
+    def torch_step(kind: str, i: int):
+        net, advise = policy.team.agents[kind], advice(kind, i)
+        return lambda: (
+            advise(),
+            net.step(obs[kind][i : i + 1], net.initial_state(1))[0].argmax(-1),
+        )
+
+    def numpy_step(kind: str, i: int):
+        agent, advise = deployed[kind], advice(kind, i)
+        return lambda: (advise(), agent.act(obs_np[kind][i], agent.initial_state()))
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    result: dict[str, float] = {}
+    try:
+        with torch.inference_mode():
+            for name, make in (("torch", torch_step), ("numpy", numpy_step)):
+                per_agent = {k: _median_us(make(k, 0), repeats) for k, _ in agents}
+                steps = [make(k, i) for k, _ in agents for i in range(obs[k].shape[0])]
+                slot = _median_us(lambda steps=steps: [f() for f in steps], max(repeats // 5, 20))
+                prefix = "" if name == "torch" else "numpy_"
+                result.update({f"{prefix}{k}_agent_us": v for k, v in per_agent.items()})
+                result[f"{prefix}agent_us"] = max(per_agent.values())
+                result[f"{prefix}team_slot_us"] = slot
+    finally:
+        torch.set_num_threads(threads)
+    return result
+
+
+def summarize(results: list[tuple[Scenario, Plan, Metrics]]) -> dict:
+    values = [m.fairness_weighted_gbit for _, _, m in results]
+    return {
+        "episodes": len(values),
+        "fairness_weighted_gbit_mean": statistics.mean(values),
+        "fairness_weighted_gbit_std": statistics.pstdev(values),
+        "total_gbit_mean": statistics.mean(m.total_gbit for _, _, m in results),
+        "final_jain_mean": statistics.mean(m.final_jain for _, _, m in results),
+        "collisions": sum(m.collisions for _, _, m in results),
+        # A GU with no bit all episode: the usual way a local policy loses (Jain <= (M-1)/M).
+        "episodes_with_an_unserved_user": sum(
+            min(m.user_throughput_gbit) == 0 for _, _, m in results
+        ),
+        "plans_with_violations": sum(bool(m.violations) for _, _, m in results),
+        "per_episode_gbit": values,
+    }

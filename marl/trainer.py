@@ -1,0 +1,314 @@
+"""The trainer behind `python -m marl.train` (Algorithm 1): collect episodes with
+epsilon-greedy local policies on training layouts, learn from the episode buffer, score
+snapshots on validation layouts, checkpoint and log into the run directory (`marl.run_dir`).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import random
+import shutil
+import signal
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from env import Split, UplinkEnv, load_scenario
+from env.scenario import to_dict
+from marl.buffer import EpisodeBuffer
+from marl.checkpoint import (
+    CheckpointError,
+    describe_load_error,
+    load_checkpoint,
+    rng_state,
+    save_checkpoint,
+    set_rng_state,
+)
+from marl.config import TrainConfig
+from marl.inputs import AgentInputs, effective_inputs
+from marl.learner import ValueDecompositionLearner, build_agents, build_mixer
+from marl.maddpg import MADDPGLearner
+from marl.rollout import Team, run_episodes
+from marl.run_dir import RunLock, check_fresh, check_resumable, truncate_log
+
+# How often a run logged to a file (no progress bar) prints where it stands.
+PROGRESS_SECONDS = 30.0
+CSV_FIELDS = (
+    "episodes",
+    "slots",
+    "updates",
+    "epsilon",
+    "loss",
+    "train_gamma_f_gbit",
+    "eval_gamma_f_gbit",
+    "wall_s",
+)
+
+
+def build_learner(config: TrainConfig, env: UplinkEnv, inputs: AgentInputs):
+    """The algorithm's learner: the value-decomposition family with its mixer, or MADDPG."""
+    agents = build_agents(inputs, env.layout, config.learner.hidden)
+    if config.run.algo == "maddpg":
+        counts = {"uav": env.num_uavs, "user": env.num_user_agents}
+        return MADDPGLearner(
+            agents, inputs.state_dim, {k: counts[k] for k in agents}, config.learner
+        )
+    groups = [env.num_uavs, env.num_user_agents]
+    mixer = build_mixer(config.run.algo, groups, inputs.state_dim, config.learner)
+    return ValueDecompositionLearner(agents, mixer, config.learner)
+
+
+class Trainer:
+    """Collects episodes with epsilon-greedy local policies, learns from the episode buffer."""
+
+    def __init__(self, config: TrainConfig) -> None:
+        self.config = config
+        run, learn = config.run, config.learner
+        if run.threads:
+            torch.set_num_threads(run.threads)
+        self.scenario = load_scenario(run.scenario)
+        random.seed(run.seed)
+        np.random.seed(run.seed)
+        torch.manual_seed(run.seed)
+        self.env = UplinkEnv(self.scenario, run.num_envs, run.scheme, device=run.device)
+        self.eval_env = UplinkEnv(self.scenario, run.eval_episodes, run.scheme, device=run.device)
+        inputs = AgentInputs(self.env, effective_inputs(config))
+        self.learner = build_learner(config, self.env, inputs)
+        self.team = Team(self.learner.agents, inputs.inputs)
+        layout = self.env.layout
+        shapes = {"uav": (self.env.num_uavs, inputs.uav_dim, layout.num_uav_actions)}
+        if self.env.num_user_agents:
+            shapes["user"] = (self.env.num_user_agents, inputs.user_dim, layout.num_user_actions)
+        self.buffer = EpisodeBuffer(
+            learn.buffer_episodes, self.scenario.horizon, shapes, inputs.state_dim
+        )
+        # The run's training layouts: seeds seed * 2^32 + episode of the training stream.
+        self.layout_base = run.seed * 2**32
+        self.generator = torch.Generator().manual_seed(run.seed)
+        self.counters = {
+            "episodes": 0,
+            "slots": 0,
+            "collections": 0,
+            "last_target_episode": 0,
+            "last_eval_episode": 0,
+            "wall_s": 0.0,
+        }
+        self.evaluations: list[list[float]] = []  # [episodes, validation Gamma_f]
+        self.stop_requested = False
+
+    # ----------------------------------------------------------------- schedule
+    def epsilon(self, slots: int) -> float:
+        learn = self.config.learner
+        frac = min(slots / max(learn.epsilon_anneal_slots, 1), 1.0)
+        return learn.epsilon_start + frac * (learn.epsilon_end - learn.epsilon_start)
+
+    # ----------------------------------------------------------------- checkpoints
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "config": self.config.to_dict(),
+            "scenario": to_dict(self.scenario),
+            **self.learner.state_dict(),
+            "counters": dict(self.counters),
+            "evaluations": self.evaluations,
+            "rng": rng_state(),
+            "generator": self.generator.get_state(),
+        }
+
+    def load_state_dict(self, data: dict[str, Any]) -> None:
+        missing = [k for k in ("counters", "evaluations", "rng", "generator") if k not in data]
+        if missing:
+            raise CheckpointError(f"checkpoint: cannot resume, it lacks {missing}")
+        try:
+            self.learner.load_state_dict(data)
+            set_rng_state(data["rng"])
+            self.generator.set_state(data["generator"])
+        except KeyError as exc:
+            raise CheckpointError(f"checkpoint: cannot resume, it lacks {exc}") from None
+        except (RuntimeError, ValueError, TypeError) as exc:
+            raise CheckpointError(
+                f"checkpoint does not match these settings: {describe_load_error(exc)}"
+            ) from None
+        self.counters.update(data["counters"])
+        self.evaluations = [list(e) for e in data["evaluations"]]
+
+    @property
+    def checkpoint_path(self) -> Path:
+        return Path(self.config.run.run_dir) / "checkpoint.pt"
+
+    def save(self) -> None:
+        save_checkpoint(self.checkpoint_path, self.state_dict())
+
+    # ----------------------------------------------------------------- steps
+    def collect(self) -> float:
+        """Play num_envs episodes, store them; returns their mean Gamma_f (Gbit)."""
+        k = self.config.run.num_envs
+        base_slots = self.counters["slots"]
+        batch = run_episodes(
+            self.env,
+            self.team,
+            seed=self.layout_base + self.counters["episodes"],
+            split=Split.TRAIN,
+            epsilon=lambda t: self.epsilon(base_slots + t * k),
+            generator=self.generator,
+        )
+        self.buffer.add(batch)
+        self.counters["collections"] += 1
+        self.counters["episodes"] += k
+        self.counters["slots"] += k * self.scenario.horizon
+        return float(self.env.fairness_weighted.mean()) / 1e9
+
+    def progress_line(self, wall: float, eps: float, last_eval: float) -> str:
+        """Where the run stands, with an estimate of what is left (for logs without a bar)."""
+        run, episodes = self.config.run, self.counters["episodes"]
+        left = []
+        if run.episodes:
+            left.append(wall / max(episodes, 1) * max(run.episodes - episodes, 0))
+        if run.minutes:
+            left.append(max(run.minutes * 60 - wall, 0.0))
+        eta = f", about {min(left) / 60:.1f} min left" if left else ""
+        total = f"/{run.episodes:,}" if run.episodes else ""
+        return (
+            f"episode {episodes:,}{total}, {self.learner.updates:,} updates, epsilon {eps:.2f}, "
+            f"last evaluation {last_eval:.1f} Gbit, {wall / 60:.1f} min{eta}"
+        )
+
+    def evaluate(self) -> float:
+        """Greedy distributed execution on the validation layouts; mean Gamma_f (Gbit)."""
+        run_episodes(self.eval_env, self.team, seed=0, split=Split.VALIDATION)
+        return float(self.eval_env.fairness_weighted.mean()) / 1e9
+
+    def finished(self, start: float) -> bool:
+        run = self.config.run
+        if self.stop_requested:
+            return True
+        if run.episodes is not None and self.counters["episodes"] >= run.episodes:
+            return True
+        elapsed = self.counters["wall_s"] + time.perf_counter() - start
+        return run.minutes is not None and elapsed >= run.minutes * 60
+
+    def run(self) -> dict[str, Any]:
+        run_dir = Path(self.config.run.run_dir)
+        run_dir.mkdir(parents=True, exist_ok=True)
+        lock = RunLock(run_dir)
+        try:
+            return self._run(run_dir)
+        finally:
+            lock.release()
+
+    def _resume(self, csv_path: Path) -> None:
+        data = load_checkpoint(self.checkpoint_path)
+        check_resumable(data, self.config, to_dict(self.scenario))
+        self.load_state_dict(data)
+        dropped = truncate_log(csv_path, self.counters["episodes"])
+        print(
+            f"resumed {self.checkpoint_path} at episode {self.counters['episodes']:,} "
+            f"({self.learner.updates:,} updates); "
+            + (f"dropped {dropped} log rows written after that checkpoint; " if dropped else "")
+            + "the replay buffer is not checkpointed: updates start again once it holds "
+            f"{self.config.learner.batch_episodes} episodes",
+            file=sys.stderr,
+            flush=True,
+        )
+
+    def _run(self, run_dir: Path) -> dict[str, Any]:
+        run, learn = self.config.run, self.config.learner
+        check_fresh(run_dir, self.config)
+        csv_path = run_dir / "metrics.csv"
+        if run.resume:
+            self._resume(csv_path)
+        elif run.overwrite:
+            shutil.rmtree(run_dir / "tb", ignore_errors=True)
+        from torch.utils.tensorboard import SummaryWriter
+
+        writer = SummaryWriter(str(run_dir / "tb"))
+        new_csv = not csv_path.exists() or not run.resume
+        csv_file = open(csv_path, "w" if new_csv else "a", newline="")
+        log = csv.DictWriter(csv_file, CSV_FIELDS)
+        if new_csv:
+            log.writeheader()
+        previous = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+
+        def request_stop(signum, frame):
+            self.stop_requested = True
+
+        for s in previous:
+            signal.signal(s, request_stop)
+        start = time.perf_counter()
+        last_save = last_line = start
+        bar = tqdm(total=run.episodes, initial=self.counters["episodes"], unit="ep", disable=None)
+        last_eval = self.evaluations[-1][1] if self.evaluations else math.nan
+        try:
+            while not self.finished(start):
+                train_value = self.collect()
+                info = {"loss": math.nan}
+                if self.buffer.size >= learn.batch_episodes:
+                    for _ in range(learn.updates_per_collection):
+                        batch = self.buffer.sample(learn.batch_episodes, self.generator)
+                        info = self.learner.train_step(batch.to(run.device))
+                episodes = self.counters["episodes"]
+                if episodes - self.counters["last_target_episode"] >= learn.target_update_episodes:
+                    self.learner.update_targets()
+                    self.counters["last_target_episode"] = episodes
+                evaluated = episodes - self.counters["last_eval_episode"] >= run.eval_every_episodes
+                evaluated = evaluated or self.finished(start)
+                if evaluated:
+                    last_eval = self.evaluate()
+                    self.evaluations.append([episodes, last_eval])
+                    self.counters["last_eval_episode"] = episodes
+                    writer.add_scalar("charts/eval_gamma_f_gbit", last_eval, episodes)
+                wall = self.counters["wall_s"] + time.perf_counter() - start
+                eps = self.epsilon(self.counters["slots"])
+                writer.add_scalar("charts/train_gamma_f_gbit", train_value, episodes)
+                writer.add_scalar("charts/epsilon", eps, episodes)
+                if not math.isnan(info["loss"]):
+                    writer.add_scalar("losses/td_loss", info["loss"], episodes)
+                    writer.add_scalar("losses/grad_norm", info["grad_norm"], episodes)
+                    writer.add_scalar("losses/q_taken_mean", info["q_taken_mean"], episodes)
+                log.writerow(
+                    {
+                        "episodes": episodes,
+                        "slots": self.counters["slots"],
+                        "updates": self.learner.updates,
+                        "epsilon": round(eps, 4),
+                        "loss": info["loss"],
+                        "train_gamma_f_gbit": round(train_value, 4),
+                        "eval_gamma_f_gbit": round(last_eval, 4) if evaluated else "",
+                        "wall_s": round(wall, 2),
+                    }
+                )
+                csv_file.flush()
+                bar.update(run.num_envs)
+                bar.set_postfix(
+                    eps=f"{eps:.2f}", eval=f"{last_eval:.1f}", train=f"{train_value:.1f}"
+                )
+                now = time.perf_counter()
+                if bar.disable and now - last_line >= PROGRESS_SECONDS:
+                    # Logged to a file or a pipe: a plain line instead of the bar.
+                    last_line = now
+                    print(self.progress_line(wall, eps, last_eval), file=sys.stderr, flush=True)
+                first = self.counters["collections"] == 1
+                if first or evaluated or now - last_save >= run.checkpoint_minutes * 60:
+                    self.counters["wall_s"] += now - start
+                    start = last_save = now
+                    self.save()
+        finally:
+            self.counters["wall_s"] += time.perf_counter() - start
+            self.save()
+            bar.close()
+            writer.close()
+            csv_file.close()
+            for s, handler in previous.items():
+                signal.signal(s, handler)
+        return {
+            "episodes": self.counters["episodes"],
+            "updates": self.learner.updates,
+            "wall_s": self.counters["wall_s"],
+            "eval_gamma_f_gbit": last_eval,
+            "interrupted": self.stop_requested,
+        }

@@ -1,0 +1,159 @@
+"""Block coordinate descent over SCA power and trajectory blocks with a heuristic
+association, scored by the env's evaluator (`python -m solvers.bcd_sca` is its command line).
+
+Each round re-derives the association from the current trajectory, takes one SCA step on the
+powers (`solvers.power`) and one on the trajectory (`solvers.trajectory`), and scores the plan
+with `env.evaluate_plan`. The plan kept is the best one by the evaluator's Gamma_f, never by
+the surrogate.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from env import Metrics, Plan, Scenario, evaluate_plan
+from policies.reference import cluster_users
+from solvers.association import candidate_trajectories, matching
+from solvers.convex import BlockStats
+from solvers.links import LinkPlan, link_rates, project_feasible
+from solvers.power import power_step, true_objective
+from solvers.settings import SolverSettings
+from solvers.trajectory import trajectory_step
+
+# The largest problem one solve takes on (horizon x num_uavs trajectory points, each with its
+# links): about 13x the paper's 600, and 13x the largest benchmark scenario's (u5m10) 1500.
+MAX_UAV_SLOTS = 20_000
+
+
+class SolverInputError(ValueError):
+    """A scenario the solver cannot plan (too large, or no feasible start)."""
+
+
+@dataclasses.dataclass
+class RoundLog:
+    round: int
+    surrogate: float  # the surrogate's objective on the true rates of the round's iterate
+    fairness_weighted_gbit: float  # the evaluator's Gamma_f
+    seconds: float
+
+
+@dataclasses.dataclass
+class SolverResult:
+    plan: Plan
+    metrics: Metrics
+    initial_name: str
+    initial_metrics: Metrics
+    rounds: list[RoundLog]
+    blocks: dict[str, BlockStats]
+    wall_s: float
+
+    def stats(self) -> dict:
+        compile_s = sum(b.compile_s for b in self.blocks.values())
+        solve_s = sum(b.solve_s for b in self.blocks.values())
+        return {
+            "rounds": len(self.rounds),
+            "wall_s": self.wall_s,
+            "compile_s": compile_s,
+            "clarabel_s": solve_s,
+            "initial": self.initial_name,
+            "initial_fairness_weighted_gbit": self.initial_metrics.fairness_weighted_gbit,
+            "blocks": {name: b.to_dict() for name, b in self.blocks.items()},
+            "recoveries": sum(b.recoveries for b in self.blocks.values()),
+            "failures": sum(b.failures for b in self.blocks.values()),
+            "history": [dataclasses.asdict(r) for r in self.rounds],
+        }
+
+
+def surrogate_value(scenario: Scenario, links: LinkPlan, users: np.ndarray, kind: str) -> float:
+    """The surrogate objective on true rates; Phi_m = GU m's nats/Hz summed over slots."""
+    nats = link_rates(scenario, links, users) / scenario.bandwidth * np.log(2.0)
+    per_user = nats.sum(0)
+    has_link = ((links.served >= 0) & (links.power > 0)).any()
+    return true_objective(per_user[per_user > 0], kind) if has_link else -np.inf
+
+
+def _rematch(kind: str, scenario: Scenario, links: LinkPlan, users, owner) -> LinkPlan:
+    """Re-derive the matching on the current trajectory; links that change start at Pmax."""
+    served = matching(kind, scenario, links.uav_xy, users, owner)
+    power = np.where(served == links.served, links.power, 1.0)
+    return LinkPlan(links.uav_xy, served, np.where(served >= 0, power, 0.0))
+
+
+def solve_scenario(
+    scenario: Scenario,
+    settings: SolverSettings | None = None,
+    progress: Callable[[RoundLog], None] | None = None,
+) -> SolverResult:
+    """Plan the whole episode of `scenario` (its layout known in advance) by BCD over SCA."""
+    settings = settings or SolverSettings()
+    size = scenario.horizon * scenario.num_uavs
+    if size > MAX_UAV_SLOTS:
+        raise SolverInputError(
+            f"the solver plans at most {MAX_UAV_SLOTS:,} UAV-slots (horizon x num_uavs) per "
+            f"solve; this scenario has {scenario.horizon} x {scenario.num_uavs} = {size:,}"
+        )
+    wall = time.perf_counter()
+    uav_start, users = scenario.layout()
+    owner = cluster_users(scenario, uav_start, users)
+    blocks = {"power": BlockStats(), "trajectory": BlockStats()}
+
+    def score(links: LinkPlan) -> tuple[Plan, Metrics]:
+        plan = links.to_plan(scenario, uav_start, users)
+        return plan, evaluate_plan(scenario, plan)
+
+    # The start decides much of the result: try each candidate trajectory with the heuristic.
+    best: tuple[float, str, LinkPlan, Plan, Metrics] | None = None
+    for name, xy in candidate_trajectories(scenario, uav_start, users, owner).items():
+        served = matching(settings.association, scenario, xy, users, owner)
+        links = LinkPlan(xy, served, np.where(served >= 0, 1.0, 0.0))
+        plan, metrics = score(links)
+        if metrics.violations:
+            continue
+        if best is None or metrics.fairness_weighted_gbit > best[0]:
+            best = (metrics.fairness_weighted_gbit, name, links, plan, metrics)
+    if best is None:
+        raise SolverInputError(
+            "no feasible initial trajectory: every candidate (hover at centres, cycles over "
+            f"the GUs) brings two UAVs closer than min_distance = {scenario.min_distance:g} m"
+        )
+    _, initial_name, links, best_plan, best_metrics = best
+    initial_metrics = best_metrics
+    rounds: list[RoundLog] = []
+    previous = surrogate_value(scenario, links, users, settings.surrogate)
+    for k in range(1, settings.max_rounds + 1):
+        start = time.perf_counter()
+        if k > 1:
+            links = _rematch(settings.association, scenario, links, users, owner)
+        links = power_step(scenario, links, users, settings.surrogate, blocks["power"])
+        links = trajectory_step(
+            scenario, links, users, uav_start, settings.surrogate, blocks["trajectory"]
+        )
+        links.uav_xy = project_feasible(scenario, links.uav_xy, uav_start)
+        plan, metrics = score(links)
+        value = surrogate_value(scenario, links, users, settings.surrogate)
+        log = RoundLog(k, value, metrics.fairness_weighted_gbit, time.perf_counter() - start)
+        rounds.append(log)
+        if progress:
+            progress(log)
+        if (
+            not metrics.violations
+            and metrics.fairness_weighted_gbit > best_metrics.fairness_weighted_gbit
+        ):
+            best_plan, best_metrics = plan, metrics
+        scale = max(abs(previous), 1e-12) if np.isfinite(previous) else 1.0
+        if np.isfinite(previous) and (value - previous) / scale < settings.tol:
+            break
+        previous = value
+    return SolverResult(
+        best_plan,
+        best_metrics,
+        initial_name,
+        initial_metrics,
+        rounds,
+        blocks,
+        time.perf_counter() - wall,
+    )
