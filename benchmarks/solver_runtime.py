@@ -2,8 +2,9 @@
 
 - wall time, rounds and the cvxpy-compile / Clarabel split on tiny, paper and u5m10
   (5 UAVs, 10 GUs, 300 slots);
-- on seeds 0-9 of the paper scenario: Gamma_f of the solver, of its initial heuristic plan and
-  of the hover-at-cluster-centres plan, all scored by env.evaluate_plan, with the ratios.
+- on seeds 0-9 of the paper scenario: Gamma_f of the solver (its defaults), of BCD/SCA alone
+  (`refine_rounds=0`, the solver before refinement), of its initial heuristic plan and of the
+  hover-at-cluster-centres plan, all scored by env.evaluate_plan, with the ratios and times.
 
     python benchmarks/solver_runtime.py [--seeds 10]
 """
@@ -11,6 +12,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import statistics
 
@@ -43,11 +45,14 @@ def main() -> None:
     for seed in range(args.seeds):
         scenario = paper.replace(seed=seed)
         result = solve_scenario(scenario, settings)
+        bcd_only = solve_scenario(scenario, dataclasses.replace(settings, refine_rounds=0))
         hover = evaluate_plan(scenario, hover_at_centres_plan(scenario)).fairness_weighted_gbit
         out["paper_seeds"].append(
             {
                 "seed": seed,
                 "solver_gbit": round(result.metrics.fairness_weighted_gbit, 3),
+                "bcd_only_gbit": round(bcd_only.metrics.fairness_weighted_gbit, 3),
+                "bcd_only_wall_s": round(bcd_only.wall_s, 3),
                 "initial_gbit": round(result.initial_metrics.fairness_weighted_gbit, 3),
                 "hover_centres_gbit": round(hover, 3),
                 "upper_bound_gbit": round(upper_bound_gbit(scenario), 3),
@@ -57,6 +62,12 @@ def main() -> None:
     rows = out["paper_seeds"]
     out["summary"] = {
         "mean_solver_gbit": statistics.mean(r["solver_gbit"] for r in rows),
+        "mean_bcd_only_gbit": statistics.mean(r["bcd_only_gbit"] for r in rows),
+        "mean_ratio_solver_over_bcd_only": statistics.mean(
+            r["solver_gbit"] / r["bcd_only_gbit"] for r in rows
+        ),
+        "min_ratio_solver_over_bcd_only": min(r["solver_gbit"] / r["bcd_only_gbit"] for r in rows),
+        "mean_bcd_only_wall_s": statistics.mean(r["bcd_only_wall_s"] for r in rows),
         "mean_initial_gbit": statistics.mean(r["initial_gbit"] for r in rows),
         "mean_hover_centres_gbit": statistics.mean(r["hover_centres_gbit"] for r in rows),
         "mean_ratio_solver_over_hover_centres": statistics.mean(

@@ -9,6 +9,7 @@ weights that are not finite: a flipped bit or a diverged run never evaluates sil
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
 import pickle
@@ -119,6 +120,22 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
         )
     check_finite(data, str(path))
     return data
+
+
+@contextlib.contextmanager
+def reading(what: str):
+    """Turn what goes wrong while loading a checkpoint's content into one CheckpointError
+    line: a missing key, or weights of other shapes than these settings build."""
+    try:
+        yield
+    except CheckpointError:
+        raise
+    except KeyError as exc:
+        raise CheckpointError(f"{what}: it lacks {exc}") from None
+    except (RuntimeError, TypeError, ValueError) as exc:
+        raise CheckpointError(
+            f"{what}: it does not fit these settings ({describe_load_error(exc)})"
+        ) from None
 
 
 def describe_load_error(exc: BaseException) -> str:

@@ -16,7 +16,7 @@ import torch
 
 from env import Metrics, Plan, Scenario, UplinkEnv, evaluate_plan
 from env.scenario import from_dict
-from marl.checkpoint import CheckpointError, describe_load_error, load_checkpoint
+from marl.checkpoint import load_checkpoint, reading
 from marl.config import TrainConfig
 from marl.deploy import NumpyAgent
 from marl.inputs import AgentInputs, effective_inputs
@@ -41,19 +41,13 @@ class Policy:
 
 def load_policy(path: str | Path) -> Policy:
     data = load_checkpoint(path)
-    try:
+    with reading(f"{path}: not a usable policy checkpoint"):
         config = TrainConfig.from_dict(data["config"])
         trained_on = from_dict(data["scenario"])
         env = UplinkEnv(trained_on, 1, config.run.scheme)
         inputs = AgentInputs(env, effective_inputs(config))
         agents = build_agents(inputs, env.layout, config.learner.hidden)
         agents.load_state_dict(data["agents"])
-    except KeyError as exc:
-        raise CheckpointError(f"{path}: not a policy checkpoint, it lacks {exc}") from None
-    except (RuntimeError, TypeError, ValueError) as exc:
-        raise CheckpointError(
-            f"{path}: checkpoint content does not fit ({describe_load_error(exc)})"
-        ) from None
     agents.eval()
     team = Team(agents, inputs.inputs)
     return Policy(team, config, trained_on, dict(data.get("counters", {})))

@@ -24,8 +24,8 @@ from env.scenario import to_dict
 from marl.buffer import EpisodeBuffer
 from marl.checkpoint import (
     CheckpointError,
-    describe_load_error,
     load_checkpoint,
+    reading,
     rng_state,
     save_checkpoint,
     set_rng_state,
@@ -124,16 +124,10 @@ class Trainer:
         missing = [k for k in ("counters", "evaluations", "rng", "generator") if k not in data]
         if missing:
             raise CheckpointError(f"checkpoint: cannot resume, it lacks {missing}")
-        try:
+        with reading("checkpoint: cannot resume"):
             self.learner.load_state_dict(data)
             set_rng_state(data["rng"])
             self.generator.set_state(data["generator"])
-        except KeyError as exc:
-            raise CheckpointError(f"checkpoint: cannot resume, it lacks {exc}") from None
-        except (RuntimeError, ValueError, TypeError) as exc:
-            raise CheckpointError(
-                f"checkpoint does not match these settings: {describe_load_error(exc)}"
-            ) from None
         self.counters.update(data["counters"])
         self.evaluations = [list(e) for e in data["evaluations"]]
 

@@ -10,6 +10,7 @@ the surrogate.
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from collections.abc import Callable
 
@@ -21,6 +22,7 @@ from solvers.association import candidate_trajectories, matching
 from solvers.convex import BlockStats
 from solvers.links import LinkPlan, link_rates, project_feasible
 from solvers.power import power_step, true_objective
+from solvers.refine import links_of, refine
 from solvers.settings import SolverSettings
 from solvers.trajectory import trajectory_step
 
@@ -39,6 +41,7 @@ class RoundLog:
     surrogate: float  # the surrogate's objective on the true rates of the round's iterate
     fairness_weighted_gbit: float  # the evaluator's Gamma_f
     seconds: float
+    block: str = "bcd"  # bcd (a power and a trajectory step) or refine (solvers.refine)
 
 
 @dataclasses.dataclass
@@ -148,6 +151,29 @@ def solve_scenario(
         if np.isfinite(previous) and (value - previous) / scale < settings.tol:
             break
         previous = value
+    if settings.refine_rounds:
+        base = len(rounds)
+
+        def refined(k: int, value: float, seconds: float) -> None:
+            log = RoundLog(base + k, math.nan, value, seconds, "refine")
+            rounds.append(log)
+            if progress:
+                progress(log)
+
+        links = refine(
+            scenario,
+            links_of(scenario, best_plan),
+            uav_start,
+            users,
+            settings.refine_rounds,
+            refined,
+        )
+        plan, metrics = score(links)
+        if (
+            not metrics.violations
+            and metrics.fairness_weighted_gbit > best_metrics.fairness_weighted_gbit
+        ):
+            best_plan, best_metrics = plan, metrics
     return SolverResult(
         best_plan,
         best_metrics,

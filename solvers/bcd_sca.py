@@ -1,14 +1,17 @@
 """The offline centralized benchmark: block coordinate descent over SCA power and trajectory
 blocks with a heuristic association, scored by the env's evaluator.
 
-    python -m solvers.bcd_sca --scenario scenarios/paper.yaml [--out plan.npz] [--json]
-        [--association visit|pf|nearest] [--surrogate pf|maxmin] [--max-rounds N] [--tol X]
-        [--bound]
+    python -m solvers.bcd_sca --scenario scenarios/paper.yaml [--seed K] [--out plan.npz]
+        [--json] [--association visit|pf|nearest] [--surrogate pf|maxmin|alpha2]
+        [--max-rounds N] [--tol X] [--refine-rounds R] [--bound]
 
 Each round re-derives the association from the current trajectory, takes one SCA step on the
 powers (`solvers.power`) and one on the trajectory (`solvers.trajectory`), and scores the plan
-with `env.evaluate_plan`. The plan emitted is the best one by the evaluator's Gamma_f, never
-by the surrogate.
+with `env.evaluate_plan`. Then `solvers.refine` improves the best plan on Gamma_f itself
+(exact per-slot scheduling against its first-order weights, and a projected gradient on
+trajectories and powers; `--refine-rounds 0` skips it). The plan emitted is the best one by
+the evaluator's Gamma_f, never by a surrogate. Powers are continuous (a relaxation of the b
+levels, as the plan format allows).
 """
 
 from __future__ import annotations
@@ -51,9 +54,17 @@ def main(argv: Sequence[str] | None = None) -> int:
         default=SolverSettings.tol,
         help="stop when the surrogate improves by less than this, relatively",
     )
+    parser.add_argument(
+        "--refine-rounds",
+        type=int,
+        default=SolverSettings.refine_rounds,
+        help="rounds of exact scheduling and gradient on Gamma_f after BCD (0 = BCD/SCA alone)",
+    )
     parser.add_argument("--bound", action="store_true", help="also print the certified bound")
     args = parser.parse_args(argv)
-    settings = SolverSettings(args.association, args.surrogate, args.max_rounds, args.tol)
+    settings = SolverSettings(
+        args.association, args.surrogate, args.max_rounds, args.tol, args.refine_rounds
+    )
     # Imported after parsing: --help and argument errors answer without loading the solver.
     from env import load_scenario
     from solvers.bcd import RoundLog, solve_scenario
@@ -64,10 +75,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         scenario = scenario.replace(seed=args.seed)
 
     def progress(log: RoundLog) -> None:
+        surrogate = "" if log.block == "refine" else f"surrogate {log.surrogate:.4f}  "
         print(
-            f"round {log.round}: surrogate {log.surrogate:.4f}  "
+            f"round {log.round} ({log.block}): {surrogate}"
             f"Gamma_f {log.fairness_weighted_gbit:.3f} Gbit  {log.seconds:.2f} s",
             file=sys.stderr,
+            flush=True,
         )
 
     result = solve_scenario(scenario, settings, progress)

@@ -19,6 +19,9 @@ class SolverSettings:
     surrogate: str = "pf"  # pf (proportional fairness) | maxmin | alpha2 (alpha-fair, alpha=2)
     max_rounds: int = 4
     tol: float = 1e-3  # stop when the surrogate improves by less than this, relatively
+    # Rounds of refinement on Gamma_f itself after BCD (solvers.refine: exact scheduling and a
+    # projected gradient); 0 = BCD/SCA alone, the solver before refinement.
+    refine_rounds: int = 8
 
     def __post_init__(self) -> None:
         if self.association not in ASSOCIATIONS:
@@ -34,3 +37,5 @@ class SolverSettings:
             raise ValueError(f"--max-rounds: must be >= 0, got {self.max_rounds}")
         if not self.tol >= 0:
             raise ValueError(f"--tol: must be >= 0, got {self.tol}")
+        if self.refine_rounds < 0:
+            raise ValueError(f"--refine-rounds: must be >= 0, got {self.refine_rounds}")

@@ -235,3 +235,58 @@ def test_a_layout_without_a_feasible_start_or_too_large_is_one_line_and_no_file(
         proc = run_cli("--scenario", scenario, "--out", out)
         assert proc.returncode == 2 and message in proc.stderr
         assert len(proc.stderr.strip().splitlines()) == 1 and not out.exists()
+
+
+def test_the_differentiable_objective_is_the_evaluators(tiny):
+    from solvers.refine import Objective
+
+    links, start, users = start_links(tiny)
+    objective = Objective(tiny, users, start)
+    rates = objective.rates(
+        torch.as_tensor(links.uav_xy), torch.as_tensor(links.served), torch.as_tensor(links.power)
+    )
+    assert np.allclose(rates.numpy(), link_rates(tiny, links, users), rtol=1e-9)
+    value = float(objective.value(rates)) / 1e9
+    plan = links.to_plan(tiny, start, users)
+    assert value == pytest.approx(evaluate_plan(tiny, plan).fairness_weighted_gbit, rel=1e-9)
+
+
+def test_every_partial_matching_is_enumerated_once():
+    from solvers.refine import partial_matchings
+
+    rows = partial_matchings(2, 3)
+    assert len(rows) == 1 + 2 * 3 + 1 * 6  # none, one link, two links
+    assert len({tuple(r) for r in rows}) == len(rows)
+    for row in rows:
+        served = [m for m in row if m >= 0]
+        assert len(served) == len(set(served)) and all(m < 3 for m in served)
+
+
+@settings(max_examples=10, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.booleans())
+def test_the_scheduling_block_never_lowers_gamma_f(seed, enumerate_all):
+    from solvers import refine as refine_module
+
+    tiny = load_scenario(ROOT / "scenarios" / "tiny.yaml")
+    links, start, users = start_links(tiny)
+    rng = np.random.default_rng(seed)
+    links.power = np.where(links.served >= 0, rng.uniform(0.05, 1.0, links.power.shape), 0.0)
+    links.served = np.where(rng.uniform(size=links.served.shape) < 0.3, -1, links.served)
+    before, _ = refine_module.exact_value(tiny, links, start, users)
+    limit = refine_module.MAX_ENUMERATED
+    refine_module.MAX_ENUMERATED = limit if enumerate_all else 1  # the assignment fallback
+    try:
+        after_links = refine_module.schedule_block(tiny, links, start, users)
+    finally:
+        refine_module.MAX_ENUMERATED = limit
+    after, feasible = refine_module.exact_value(tiny, after_links, start, users)
+    assert feasible and after >= before
+
+
+def test_refinement_beats_bcd_alone_stays_feasible_and_below_the_bound(tiny):
+    alone = solve_scenario(tiny, SolverSettings(refine_rounds=0))
+    refined = solve_scenario(tiny, SolverSettings(refine_rounds=3))
+    assert refined.metrics.violations == []
+    assert refined.metrics.fairness_weighted_gbit > alone.metrics.fairness_weighted_gbit
+    assert refined.metrics.fairness_weighted_gbit <= upper_bound_gbit(tiny)
+    assert any(r.block == "refine" for r in refined.rounds)

@@ -1,0 +1,268 @@
+"""Refinement on Gamma_f itself: exact scheduling and a projected gradient on trajectories
+and powers, both judged by the true objective (eq. (9), Jain weights included).
+
+Two blocks alternate on a link plan (trajectory, per-slot matching, powers):
+
+- **Scheduling** (`schedule_block`). The first-order weights w[t,m] = dGamma_f / dgamma[t,m]
+  at the current plan say what one more bit/s for GU m in slot t is worth, the Jain index
+  included: a starved GU weighs most. Each slot's matching is then chosen as the one that
+  maximizes sum_m w[t,m] gamma[t,m] with the rates of that matching, interference included,
+  by exact enumeration of every partial UAV -> GU matching (silent UAVs and GUs included)
+  where there are at most `MAX_ENUMERATED` of them, otherwise by a maximum-weight assignment
+  on the interference-free rates (Hungarian). The new matching is kept only where the
+  exact Gamma_f improves (all slots, else the slots whose linearized gain was largest).
+- **Gradient** (`gradient_block`). With the matching fixed, Gamma_f is a smooth function of
+  the UAV steps and the link powers (env.physics in torch); Adam ascends it. Steps are
+  projected onto |step| <= V tau and positions clamped to the area (a 1-Lipschitz map, so the
+  speed limit holds after clamping), powers onto [0, Pmax], and a penalty keeps UAV pairs
+  l_min apart with a margin. The iterate with the best exact Gamma_f and no violation is kept.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import torch
+
+from env import Scenario, evaluate_plan, physics
+from solvers.links import LinkPlan
+
+# Partial matchings of U UAVs to M GUs: sum_k C(U,k) P(M,k); 501 at U=4, M=5.
+MAX_ENUMERATED = 5000
+# Collision penalty: squared shortfall below (1 + margin) l_min, in (m / l_min)^2, weighted.
+COLLISION_MARGIN = 0.5
+COLLISION_WEIGHT = 1e3
+
+
+def partial_matchings(num_uavs: int, num_users: int) -> np.ndarray | None:
+    """Every partial matching as rows [K, U] of GU indices (-1 = the UAV serves nobody), or
+    None when there are more than `MAX_ENUMERATED`."""
+    count = sum(
+        math.comb(num_uavs, k) * math.perm(num_users, k)
+        for k in range(min(num_uavs, num_users) + 1)
+    )
+    if count > MAX_ENUMERATED:
+        return None
+    rows = []
+    choices = [-1, *range(num_users)]
+    for row in itertools.product(choices, repeat=num_uavs):
+        served = [m for m in row if m >= 0]
+        if len(served) == len(set(served)):
+            rows.append(row)
+    return np.array(rows, dtype=np.int64)
+
+
+class Objective:
+    """Gamma_f (bit) of a link plan as a differentiable torch function (float64)."""
+
+    def __init__(self, scenario: Scenario, users: np.ndarray, uav_start: np.ndarray) -> None:
+        self.s = scenario
+        self.users = torch.as_tensor(users, dtype=torch.float64)
+        self.start = torch.as_tensor(uav_start, dtype=torch.float64)
+
+    def positions(self, steps: torch.Tensor) -> torch.Tensor:
+        """Positions [T,U,2] from steps [T,U,2] (|step| <= V tau): clamped cumulative sums."""
+        return (self.start + torch.cumsum(steps, 0)).clamp(0.0, self.s.area)
+
+    def rates(self, xy: torch.Tensor, served: torch.Tensor, power: torch.Tensor) -> torch.Tensor:
+        """Rates [T,M] (bit/s) of matching served [T,U] at powers power [T,U] (share of Pmax)."""
+        s = self.s
+        t_len, u_len = served.shape
+        m_len = self.users.shape[0]
+        users = self.users.expand(t_len, m_len, 2)
+        gain = physics.channel_gain(xy, users, s.height, s.rho0)  # [T,U,M]
+        active = served >= 0
+        mask = torch.zeros(t_len, u_len, m_len, dtype=torch.bool)
+        mask[active.nonzero(as_tuple=True) + (served[active],)] = True
+        # The power of GU m is its link's (a GU has at most one link in a matching).
+        user_power = (mask.to(power.dtype) * (power * s.p_max).unsqueeze(-1)).sum(1)  # [T,M]
+        return physics.shannon_rate(gain, mask, user_power, s.noise_power, s.bandwidth)
+
+    def value(self, rates: torch.Tensor) -> torch.Tensor:
+        return physics.fairness_weighted_throughput(rates.unsqueeze(0), self.s.slot)[0]
+
+    def collision_penalty(self, xy: torch.Tensor) -> torch.Tensor:
+        u = xy.shape[1]
+        if u < 2:
+            return xy.new_zeros(())
+        diff = xy.unsqueeze(2) - xy.unsqueeze(1)
+        dist = torch.sqrt((diff * diff).sum(-1) + 1e-9)
+        iu = torch.triu_indices(u, u, 1)
+        limit = (1 + COLLISION_MARGIN) * self.s.min_distance
+        short = torch.relu(limit - dist[:, iu[0], iu[1]]) / max(self.s.min_distance, 1e-9)
+        return (short * short).sum()
+
+
+def _steps_of(scenario: Scenario, xy: np.ndarray, uav_start: np.ndarray) -> np.ndarray:
+    path = np.concatenate([uav_start[None], xy], 0)
+    return np.diff(path, axis=0)
+
+
+def _project_steps(steps: torch.Tensor, limit: float) -> None:
+    with torch.no_grad():
+        norm = steps.norm(dim=-1, keepdim=True)
+        steps.mul_(torch.clamp(limit / norm.clamp_min(1e-12), max=1.0))
+
+
+def exact_value(scenario: Scenario, links: LinkPlan, uav_start, users) -> tuple[float, bool]:
+    """(Gamma_f in Gbit by the evaluator, feasible)."""
+    metrics = evaluate_plan(scenario, links.to_plan(scenario, uav_start, users))
+    return metrics.fairness_weighted_gbit, not metrics.violations
+
+
+def gradient_block(
+    scenario: Scenario,
+    links: LinkPlan,
+    uav_start: np.ndarray,
+    users: np.ndarray,
+    iterations: int = 150,
+    lr_m: float = 1.0,
+    lr_power: float = 0.02,
+) -> LinkPlan:
+    """Adam on (steps, powers) for Gamma_f with the matching fixed; the best feasible iterate."""
+    objective = Objective(scenario, users, uav_start)
+    limit = scenario.step_length * (1 - 1e-9)
+    steps = torch.tensor(_steps_of(scenario, links.uav_xy, uav_start), requires_grad=True)
+    _project_steps(steps, limit)
+    power = torch.tensor(np.clip(links.power, 0.0, 1.0), requires_grad=True)
+    served = torch.as_tensor(links.served)
+    optimizer = torch.optim.Adam(
+        [{"params": [steps], "lr": lr_m}, {"params": [power], "lr": lr_power}]
+    )
+    best, best_value = links, exact_value(scenario, links, uav_start, users)
+    best_value = best_value[0] if best_value[1] else -math.inf
+    for i in range(iterations):
+        optimizer.zero_grad()
+        xy = objective.positions(steps)
+        gamma_f = objective.value(objective.rates(xy, served, power)) / 1e9
+        loss = -gamma_f + COLLISION_WEIGHT * objective.collision_penalty(xy)
+        loss.backward()
+        optimizer.step()
+        _project_steps(steps, limit)
+        with torch.no_grad():
+            power.clamp_(0.0, 1.0)
+        if (i + 1) % 25 == 0 or i + 1 == iterations:
+            candidate = LinkPlan(
+                objective.positions(steps).detach().numpy(),
+                links.served.copy(),
+                power.detach().numpy().copy(),
+            )
+            value, feasible = exact_value(scenario, candidate, uav_start, users)
+            if feasible and value > best_value:
+                best, best_value = candidate, value
+    return best
+
+
+def assignment_candidates(
+    scenario: Scenario, links: LinkPlan, users: np.ndarray, weights: np.ndarray
+) -> np.ndarray:
+    """Where enumeration is too costly: per slot, the maximum-weight assignment of UAVs to GUs
+    with weights w[t,m] x the interference-free rate (Hungarian), as candidates [T, U] beside
+    the current matching (the scoring below then compares them with interference)."""
+    from scipy.optimize import linear_sum_assignment
+
+    from policies.reference import channel_gains
+
+    snr = scenario.p_max * channel_gains(scenario, links.uav_xy, users) / scenario.noise_power
+    value = weights[:, None, :] * np.log2(1.0 + snr)  # [T,U,M]
+    rows = []
+    for t in range(value.shape[0]):
+        served = np.full(value.shape[1], -1)
+        u_idx, m_idx = linear_sum_assignment(value[t], maximize=True)
+        served[u_idx] = m_idx
+        rows.append(served)
+    return np.unique(np.concatenate([np.array(rows), links.served]), axis=0)
+
+
+def schedule_block(
+    scenario: Scenario, links: LinkPlan, uav_start: np.ndarray, users: np.ndarray
+) -> LinkPlan:
+    """Re-choose each slot's matching against the first-order weights of Gamma_f; keep it
+    where the exact Gamma_f improves."""
+    objective = Objective(scenario, users, uav_start)
+    xy = torch.as_tensor(links.uav_xy)
+    served = torch.as_tensor(links.served)
+    power = torch.as_tensor(links.power)
+    rates = objective.rates(xy, served, power).detach().requires_grad_(True)
+    (weights,) = torch.autograd.grad(objective.value(rates), rates)  # [T,M]
+    t_len, u_len = links.served.shape
+    candidates = partial_matchings(u_len, len(users))
+    if candidates is None:
+        candidates = assignment_candidates(scenario, links, users, weights.numpy())
+    k = len(candidates)
+    # Rates of every candidate in every slot at full power on new links, the current power on
+    # links that stay.
+    cand = torch.as_tensor(candidates).unsqueeze(0).expand(t_len, k, u_len)  # [T,K,U]
+    keep = cand == served.unsqueeze(1)
+    cand_power = torch.where(keep, power.unsqueeze(1), torch.ones(()).double())
+    cand_power = torch.where(cand >= 0, cand_power, torch.zeros(()).double())
+    xy_rep = xy.unsqueeze(1).expand(t_len, k, u_len, 2).reshape(t_len * k, u_len, 2)
+    with torch.no_grad():
+        cand_rates = objective.rates(
+            xy_rep, cand.reshape(t_len * k, u_len), cand_power.reshape(t_len * k, u_len)
+        ).view(t_len, k, -1)
+        score = (cand_rates * weights.unsqueeze(1)).sum(-1)  # [T,K]
+        current = (rates.detach() * weights).sum(-1)  # [T]
+        best = score.argmax(-1)
+        gain = score.gather(1, best.unsqueeze(1)).squeeze(1) - current
+    new_served = candidates[best.numpy()]
+    new_power = cand_power[torch.arange(t_len), best].numpy()
+    base_value, _ = exact_value(scenario, links, uav_start, users)
+    order = np.argsort(-gain.numpy())
+    improving = int((gain.numpy() > 1e-12).sum())
+    count = improving
+    while count >= 1:
+        chosen = order[:count]
+        served_np = links.served.copy()
+        power_np = links.power.copy()
+        served_np[chosen] = new_served[chosen]
+        power_np[chosen] = new_power[chosen]
+        candidate = LinkPlan(links.uav_xy.copy(), served_np, power_np)
+        value, feasible = exact_value(scenario, candidate, uav_start, users)
+        if feasible and value > base_value:
+            return candidate
+        count //= 2
+    return links
+
+
+def links_of(scenario: Scenario, plan) -> LinkPlan:
+    """The link plan of an env plan whose associations form a matching (the solver's)."""
+    served = np.full((plan.horizon, plan.num_uavs), -1)
+    power = np.zeros((plan.horizon, plan.num_uavs))
+    t_idx, m_idx = np.nonzero(plan.association > 0)
+    u_idx = plan.association[t_idx, m_idx] - 1
+    served[t_idx, u_idx] = m_idx
+    power[t_idx, u_idx] = plan.power[t_idx, m_idx] / scenario.p_max
+    return LinkPlan(plan.uav_xy.copy(), served, power)
+
+
+def refine(
+    scenario: Scenario,
+    links: LinkPlan,
+    uav_start: np.ndarray,
+    users: np.ndarray,
+    rounds: int,
+    progress=None,
+    deadline: float = math.inf,
+) -> LinkPlan:
+    """Alternate the scheduling and gradient blocks for up to `rounds` rounds, stopping when a
+    round gains less than 0.01% or at `deadline` (time.perf_counter()); `progress(round,
+    Gamma_f in Gbit, seconds)` after each. Returns the best feasible plan (never worse)."""
+    import time
+
+    value, _ = exact_value(scenario, links, uav_start, users)
+    for k in range(1, rounds + 1):
+        start = time.perf_counter()
+        if start >= deadline:
+            break
+        links = schedule_block(scenario, links, uav_start, users)
+        links = gradient_block(scenario, links, uav_start, users)
+        new_value, _ = exact_value(scenario, links, uav_start, users)
+        if progress:
+            progress(k, new_value, time.perf_counter() - start)
+        if new_value < value * (1 + 1e-4):
+            break
+        value = new_value
+    return links
