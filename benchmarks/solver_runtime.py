@@ -1,7 +1,8 @@
 """Solver runtime and quality: prints one JSON object.
 
-- wall time, rounds and the cvxpy-compile / Clarabel split on tiny, paper and u5m10
-  (5 UAVs, 10 GUs, 300 slots);
+- wall time, rounds, the cvxpy-compile / Clarabel split, Gamma_f of the default and of
+  BCD/SCA alone, and the certified bound on tiny, paper, u5m10 (5 UAVs, 10 GUs, 300 slots),
+  u8m16 (8, 16, 150) and u10m30 (10, 30, 150);
 - on seeds 0-9 of the paper scenario: Gamma_f of the solver (its defaults), of BCD/SCA alone
   (`refine_rounds=0`, the solver before refinement), of its initial heuristic plan and of the
   hover-at-cluster-centres plan, all scored by env.evaluate_plan, with the ratios and times.
@@ -19,7 +20,7 @@ import statistics
 from env import evaluate_plan, load_scenario
 from policies.reference import hover_at_centres_plan
 from solvers.bcd import solve_scenario
-from solvers.bound import upper_bound_gbit
+from solvers.bound import certified_bound, interference_free_slot_bounds, upper_bound_gbit
 from solvers.settings import SolverSettings
 
 
@@ -29,9 +30,11 @@ def main() -> None:
     args = parser.parse_args()
     settings = SolverSettings()
     out: dict = {"settings": settings.__dict__, "scenarios": {}, "paper_seeds": []}
-    for name in ("tiny", "paper", "u5m10"):
+    for name in ("tiny", "paper", "u5m10", "u8m16", "u10m30"):
         scenario = load_scenario(f"scenarios/{name}.yaml")
         result = solve_scenario(scenario, settings)
+        bcd_only = solve_scenario(scenario, dataclasses.replace(settings, refine_rounds=0))
+        bound = certified_bound(scenario)
         stats = result.stats()
         out["scenarios"][name] = {
             "wall_s": round(stats["wall_s"], 3),
@@ -39,7 +42,11 @@ def main() -> None:
             "compile_s": round(stats["compile_s"], 3),
             "clarabel_s": round(stats["clarabel_s"], 3),
             "fairness_weighted_gbit": round(result.metrics.fairness_weighted_gbit, 3),
-            "violations": len(result.metrics.violations),
+            "bcd_only_gbit": round(bcd_only.metrics.fairness_weighted_gbit, 3),
+            "bcd_only_wall_s": round(bcd_only.wall_s, 3),
+            "upper_bound_gbit": round(bound.gbit, 3),
+            "upper_bound_kind": bound.kind,
+            "violations": len(result.metrics.violations) + len(bcd_only.metrics.violations),
         }
     paper = load_scenario("scenarios/paper.yaml")
     for seed in range(args.seeds):
@@ -56,6 +63,9 @@ def main() -> None:
                 "initial_gbit": round(result.initial_metrics.fairness_weighted_gbit, 3),
                 "hover_centres_gbit": round(hover, 3),
                 "upper_bound_gbit": round(upper_bound_gbit(scenario), 3),
+                "interference_free_bound_gbit": round(
+                    float(interference_free_slot_bounds(scenario).sum()) * scenario.slot / 1e9, 3
+                ),
                 "wall_s": round(result.wall_s, 3),
             }
         )
@@ -80,6 +90,9 @@ def main() -> None:
         "max_wall_s": max(r["wall_s"] for r in rows),
         "mean_certified_gap": statistics.mean(
             1 - r["solver_gbit"] / r["upper_bound_gbit"] for r in rows
+        ),
+        "mean_certified_gap_interference_free_bound": statistics.mean(
+            1 - r["solver_gbit"] / r["interference_free_bound_gbit"] for r in rows
         ),
     }
     print(json.dumps(out, indent=2))

@@ -22,7 +22,8 @@ from solvers.association import candidate_trajectories, matching
 from solvers.convex import BlockStats
 from solvers.links import LinkPlan, link_rates, project_feasible
 from solvers.power import power_step, true_objective
-from solvers.refine import links_of, refine
+from solvers.refine import refine
+from solvers.schemes import rules_of
 from solvers.settings import SolverSettings
 from solvers.trajectory import trajectory_step
 
@@ -103,9 +104,10 @@ def solve_scenario(
     uav_start, users = scenario.layout()
     owner = cluster_users(scenario, uav_start, users)
     blocks = {"power": BlockStats(), "trajectory": BlockStats()}
+    rules = rules_of(settings.scheme)
 
     def score(links: LinkPlan) -> tuple[Plan, Metrics]:
-        plan = links.to_plan(scenario, uav_start, users)
+        plan = rules.plan(scenario, links, uav_start, users)
         return plan, evaluate_plan(scenario, plan)
 
     # The start decides much of the result: try each candidate trajectory with the heuristic.
@@ -124,18 +126,25 @@ def solve_scenario(
             f"the GUs) brings two UAVs closer than min_distance = {scenario.min_distance:g} m"
         )
     _, initial_name, links, best_plan, best_metrics = best
-    initial_metrics = best_metrics
+    best_links, initial_metrics = links, best_metrics
     rounds: list[RoundLog] = []
     previous = surrogate_value(scenario, links, users, settings.surrogate)
-    for k in range(1, settings.max_rounds + 1):
+    # The SCA blocks model one shared band: FDMA-TAC is planned by the refinement alone.
+    bcd_rounds = settings.max_rounds if rules.spectrum == "shared" else 0
+    deadline = wall + settings.time_limit if settings.time_limit else math.inf
+    for k in range(1, bcd_rounds + 1):
         start = time.perf_counter()
+        if start >= deadline:
+            break
         if k > 1:
             links = _rematch(settings.association, scenario, links, users, owner)
-        links = power_step(scenario, links, users, settings.surrogate, blocks["power"])
+        if rules.free_power:
+            links = power_step(scenario, links, users, settings.surrogate, blocks["power"])
         links = trajectory_step(
             scenario, links, users, uav_start, settings.surrogate, blocks["trajectory"]
         )
         links.uav_xy = project_feasible(scenario, links.uav_xy, uav_start)
+        links = rules.rematch(scenario, links, users)
         plan, metrics = score(links)
         value = surrogate_value(scenario, links, users, settings.surrogate)
         log = RoundLog(k, value, metrics.fairness_weighted_gbit, time.perf_counter() - start)
@@ -146,11 +155,16 @@ def solve_scenario(
             not metrics.violations
             and metrics.fairness_weighted_gbit > best_metrics.fairness_weighted_gbit
         ):
-            best_plan, best_metrics = plan, metrics
+            best_links, best_plan, best_metrics = links.copy(), plan, metrics
         scale = max(abs(previous), 1e-12) if np.isfinite(previous) else 1.0
         if np.isfinite(previous) and (value - previous) / scale < settings.tol:
             break
         previous = value
+    if settings.time_limit and not rounds and bcd_rounds:
+        raise SolverInputError(
+            f"--time-limit {settings.time_limit:g} s: over before the first round could start "
+            f"(the initial plan took {time.perf_counter() - wall:.2f} s); give more time"
+        )
     if settings.refine_rounds:
         base = len(rounds)
 
@@ -162,11 +176,13 @@ def solve_scenario(
 
         links = refine(
             scenario,
-            links_of(scenario, best_plan),
+            best_links,
             uav_start,
             users,
             settings.refine_rounds,
+            rules,
             refined,
+            deadline,
         )
         plan, metrics = score(links)
         if (

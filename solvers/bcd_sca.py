@@ -3,7 +3,8 @@ blocks with a heuristic association, scored by the env's evaluator.
 
     python -m solvers.bcd_sca --scenario scenarios/paper.yaml [--seed K] [--out plan.npz]
         [--json] [--association visit|pf|nearest] [--surrogate pf|maxmin|alpha2]
-        [--max-rounds N] [--tol X] [--refine-rounds R] [--bound]
+        [--max-rounds N] [--tol X] [--refine-rounds R] [--scheme tapc|tpc|tc|fdma_tac]
+        [--time-limit S] [--bound]
 
 Each round re-derives the association from the current trajectory, takes one SCA step on the
 powers (`solvers.power`) and one on the trajectory (`solvers.trajectory`), and scores the plan
@@ -22,7 +23,7 @@ import sys
 from collections.abc import Sequence
 
 from cli import ArgumentParser, format_metrics, run_cli
-from solvers.settings import ASSOCIATIONS, SURROGATES, SolverSettings
+from solvers.settings import ASSOCIATIONS, SCHEMES, SURROGATES, SolverSettings
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -60,15 +61,38 @@ def main(argv: Sequence[str] | None = None) -> int:
         default=SolverSettings.refine_rounds,
         help="rounds of exact scheduling and gradient on Gamma_f after BCD (0 = BCD/SCA alone)",
     )
-    parser.add_argument("--bound", action="store_true", help="also print the certified bound")
+    parser.add_argument(
+        "--time-limit",
+        type=float,
+        help="seconds after which no new round starts; the best plan so far is kept",
+    )
+    parser.add_argument(
+        "--scheme",
+        default=SolverSettings.scheme,
+        choices=SCHEMES,
+        help="plan under this scheme's restrictions (docs/model.md, 'Schemes')",
+    )
+    parser.add_argument(
+        "--bound",
+        action="store_true",
+        help="also print the certified bound (shared spectrum: TAPC, TPC, TC)",
+    )
     args = parser.parse_args(argv)
     settings = SolverSettings(
-        args.association, args.surrogate, args.max_rounds, args.tol, args.refine_rounds
+        args.association,
+        args.surrogate,
+        args.max_rounds,
+        args.tol,
+        args.refine_rounds,
+        args.scheme,
+        args.time_limit,
     )
+    if args.bound and args.scheme == "fdma_tac":
+        raise ValueError("--bound: the certified bound is for one shared band, not fdma_tac")
     # Imported after parsing: --help and argument errors answer without loading the solver.
     from env import load_scenario
     from solvers.bcd import RoundLog, solve_scenario
-    from solvers.bound import upper_bound_gbit
+    from solvers.bound import certified_bound
 
     scenario = load_scenario(args.scenario)
     if args.seed is not None:
@@ -96,9 +120,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     report = {"metrics": result.metrics.to_dict(), "solver": result.stats()}
     report["settings"] = dataclasses.asdict(settings)
     if args.bound:
-        bound = upper_bound_gbit(scenario)
-        report["upper_bound_gbit"] = bound
-        report["certified_gap"] = 1.0 - result.metrics.fairness_weighted_gbit / bound
+        bound = certified_bound(scenario)
+        report["upper_bound_gbit"] = bound.gbit
+        report["upper_bound_kind"] = bound.kind
+        report["certified_gap"] = 1.0 - result.metrics.fairness_weighted_gbit / bound.gbit
     if args.json:
         print(json.dumps(report))
         return 0
@@ -116,7 +141,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         )
     if args.bound:
         print(
-            f"upper bound {report['upper_bound_gbit']:.3f} Gbit; "
+            f"upper bound {report['upper_bound_gbit']:.3f} Gbit ({report['upper_bound_kind']}); "
             f"certified gap {100 * report['certified_gap']:.1f}%"
         )
     if args.out:

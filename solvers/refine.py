@@ -16,18 +16,24 @@ Two blocks alternate on a link plan (trajectory, per-slot matching, powers):
   projected onto |step| <= V tau and positions clamped to the area (a 1-Lipschitz map, so the
   speed limit holds after clamping), powers onto [0, Pmax], and a penalty keeps UAV pairs
   l_min apart with a margin. The iterate with the best exact Gamma_f and no violation is kept.
+
+Both follow the scheme's rules (`solvers.schemes`): no scheduling where the association is
+fixed (the matching is re-derived after each trajectory change instead), no power gradient
+where the power is fixed, and FDMA-TAC's band per UAV in the rates.
 """
 
 from __future__ import annotations
 
 import itertools
 import math
+import time
 
 import numpy as np
 import torch
 
 from env import Scenario, evaluate_plan, physics
 from solvers.links import LinkPlan
+from solvers.schemes import SchemeRules
 
 # Partial matchings of U UAVs to M GUs: sum_k C(U,k) P(M,k); 501 at U=4, M=5.
 MAX_ENUMERATED = 5000
@@ -57,8 +63,11 @@ def partial_matchings(num_uavs: int, num_users: int) -> np.ndarray | None:
 class Objective:
     """Gamma_f (bit) of a link plan as a differentiable torch function (float64)."""
 
-    def __init__(self, scenario: Scenario, users: np.ndarray, uav_start: np.ndarray) -> None:
+    def __init__(
+        self, scenario: Scenario, users: np.ndarray, uav_start: np.ndarray, spectrum: str
+    ) -> None:
         self.s = scenario
+        self.rate = physics.fdma_rate if spectrum == "fdma" else physics.shannon_rate
         self.users = torch.as_tensor(users, dtype=torch.float64)
         self.start = torch.as_tensor(uav_start, dtype=torch.float64)
 
@@ -78,7 +87,7 @@ class Objective:
         mask[active.nonzero(as_tuple=True) + (served[active],)] = True
         # The power of GU m is its link's (a GU has at most one link in a matching).
         user_power = (mask.to(power.dtype) * (power * s.p_max).unsqueeze(-1)).sum(1)  # [T,M]
-        return physics.shannon_rate(gain, mask, user_power, s.noise_power, s.bandwidth)
+        return self.rate(gain, mask, user_power, s.noise_power, s.bandwidth)
 
     def value(self, rates: torch.Tensor) -> torch.Tensor:
         return physics.fairness_weighted_throughput(rates.unsqueeze(0), self.s.slot)[0]
@@ -95,7 +104,7 @@ class Objective:
         return (short * short).sum()
 
 
-def _steps_of(scenario: Scenario, xy: np.ndarray, uav_start: np.ndarray) -> np.ndarray:
+def _steps_of(xy: np.ndarray, uav_start: np.ndarray) -> np.ndarray:
     path = np.concatenate([uav_start[None], xy], 0)
     return np.diff(path, axis=0)
 
@@ -106,9 +115,11 @@ def _project_steps(steps: torch.Tensor, limit: float) -> None:
         steps.mul_(torch.clamp(limit / norm.clamp_min(1e-12), max=1.0))
 
 
-def exact_value(scenario: Scenario, links: LinkPlan, uav_start, users) -> tuple[float, bool]:
-    """(Gamma_f in Gbit by the evaluator, feasible)."""
-    metrics = evaluate_plan(scenario, links.to_plan(scenario, uav_start, users))
+def exact_value(
+    scenario: Scenario, links: LinkPlan, uav_start, users, rules: SchemeRules
+) -> tuple[float, bool]:
+    """(Gamma_f in Gbit by the evaluator, feasible) of the scheme's plan of `links`."""
+    metrics = evaluate_plan(scenario, rules.plan(scenario, links, uav_start, users))
     return metrics.fairness_weighted_gbit, not metrics.violations
 
 
@@ -117,21 +128,25 @@ def gradient_block(
     links: LinkPlan,
     uav_start: np.ndarray,
     users: np.ndarray,
+    rules: SchemeRules,
     iterations: int = 150,
     lr_m: float = 1.0,
     lr_power: float = 0.02,
 ) -> LinkPlan:
-    """Adam on (steps, powers) for Gamma_f with the matching fixed; the best feasible iterate."""
-    objective = Objective(scenario, users, uav_start)
+    """Adam on the steps (and the powers where the scheme frees them) for Gamma_f with the
+    matching fixed; the best feasible iterate (re-matched where the association is fixed)."""
+    links = rules.normalize(links)
+    objective = Objective(scenario, users, uav_start, rules.spectrum)
     limit = scenario.step_length * (1 - 1e-9)
-    steps = torch.tensor(_steps_of(scenario, links.uav_xy, uav_start), requires_grad=True)
+    steps = torch.tensor(_steps_of(links.uav_xy, uav_start), requires_grad=True)
     _project_steps(steps, limit)
     power = torch.tensor(np.clip(links.power, 0.0, 1.0), requires_grad=True)
     served = torch.as_tensor(links.served)
-    optimizer = torch.optim.Adam(
-        [{"params": [steps], "lr": lr_m}, {"params": [power], "lr": lr_power}]
-    )
-    best, best_value = links, exact_value(scenario, links, uav_start, users)
+    groups = [{"params": [steps], "lr": lr_m}]
+    if rules.free_power:
+        groups.append({"params": [power], "lr": lr_power})
+    optimizer = torch.optim.Adam(groups)
+    best, best_value = links, exact_value(scenario, links, uav_start, users, rules)
     best_value = best_value[0] if best_value[1] else -math.inf
     for i in range(iterations):
         optimizer.zero_grad()
@@ -149,7 +164,8 @@ def gradient_block(
                 links.served.copy(),
                 power.detach().numpy().copy(),
             )
-            value, feasible = exact_value(scenario, candidate, uav_start, users)
+            candidate = rules.rematch(scenario, candidate, users)
+            value, feasible = exact_value(scenario, candidate, uav_start, users, rules)
             if feasible and value > best_value:
                 best, best_value = candidate, value
     return best
@@ -177,11 +193,17 @@ def assignment_candidates(
 
 
 def schedule_block(
-    scenario: Scenario, links: LinkPlan, uav_start: np.ndarray, users: np.ndarray
+    scenario: Scenario,
+    links: LinkPlan,
+    uav_start: np.ndarray,
+    users: np.ndarray,
+    rules: SchemeRules,
 ) -> LinkPlan:
     """Re-choose each slot's matching against the first-order weights of Gamma_f; keep it
-    where the exact Gamma_f improves."""
-    objective = Objective(scenario, users, uav_start)
+    where the exact Gamma_f improves. Under a fixed association there is nothing to choose."""
+    if not rules.free_association:
+        return links
+    objective = Objective(scenario, users, uav_start, rules.spectrum)
     xy = torch.as_tensor(links.uav_xy)
     served = torch.as_tensor(links.served)
     power = torch.as_tensor(links.power)
@@ -196,7 +218,8 @@ def schedule_block(
     # links that stay.
     cand = torch.as_tensor(candidates).unsqueeze(0).expand(t_len, k, u_len)  # [T,K,U]
     keep = cand == served.unsqueeze(1)
-    cand_power = torch.where(keep, power.unsqueeze(1), torch.ones(()).double())
+    kept_power = power.unsqueeze(1) if rules.free_power else torch.ones(()).double()
+    cand_power = torch.where(keep, kept_power, torch.ones(()).double())
     cand_power = torch.where(cand >= 0, cand_power, torch.zeros(()).double())
     xy_rep = xy.unsqueeze(1).expand(t_len, k, u_len, 2).reshape(t_len * k, u_len, 2)
     with torch.no_grad():
@@ -209,10 +232,9 @@ def schedule_block(
         gain = score.gather(1, best.unsqueeze(1)).squeeze(1) - current
     new_served = candidates[best.numpy()]
     new_power = cand_power[torch.arange(t_len), best].numpy()
-    base_value, _ = exact_value(scenario, links, uav_start, users)
+    base_value, _ = exact_value(scenario, links, uav_start, users, rules)
     order = np.argsort(-gain.numpy())
-    improving = int((gain.numpy() > 1e-12).sum())
-    count = improving
+    count = int((gain.numpy() > 1e-12).sum())  # the slots whose linearized gain is positive
     while count >= 1:
         chosen = order[:count]
         served_np = links.served.copy()
@@ -220,22 +242,11 @@ def schedule_block(
         served_np[chosen] = new_served[chosen]
         power_np[chosen] = new_power[chosen]
         candidate = LinkPlan(links.uav_xy.copy(), served_np, power_np)
-        value, feasible = exact_value(scenario, candidate, uav_start, users)
+        value, feasible = exact_value(scenario, candidate, uav_start, users, rules)
         if feasible and value > base_value:
             return candidate
         count //= 2
     return links
-
-
-def links_of(scenario: Scenario, plan) -> LinkPlan:
-    """The link plan of an env plan whose associations form a matching (the solver's)."""
-    served = np.full((plan.horizon, plan.num_uavs), -1)
-    power = np.zeros((plan.horizon, plan.num_uavs))
-    t_idx, m_idx = np.nonzero(plan.association > 0)
-    u_idx = plan.association[t_idx, m_idx] - 1
-    served[t_idx, u_idx] = m_idx
-    power[t_idx, u_idx] = plan.power[t_idx, m_idx] / scenario.p_max
-    return LinkPlan(plan.uav_xy.copy(), served, power)
 
 
 def refine(
@@ -244,22 +255,21 @@ def refine(
     uav_start: np.ndarray,
     users: np.ndarray,
     rounds: int,
+    rules: SchemeRules,
     progress=None,
     deadline: float = math.inf,
 ) -> LinkPlan:
     """Alternate the scheduling and gradient blocks for up to `rounds` rounds, stopping when a
     round gains less than 0.01% or at `deadline` (time.perf_counter()); `progress(round,
     Gamma_f in Gbit, seconds)` after each. Returns the best feasible plan (never worse)."""
-    import time
-
-    value, _ = exact_value(scenario, links, uav_start, users)
+    value, _ = exact_value(scenario, links, uav_start, users, rules)
     for k in range(1, rounds + 1):
         start = time.perf_counter()
         if start >= deadline:
             break
-        links = schedule_block(scenario, links, uav_start, users)
-        links = gradient_block(scenario, links, uav_start, users)
-        new_value, _ = exact_value(scenario, links, uav_start, users)
+        links = schedule_block(scenario, links, uav_start, users, rules)
+        links = gradient_block(scenario, links, uav_start, users, rules)
+        new_value, _ = exact_value(scenario, links, uav_start, users, rules)
         if progress:
             progress(k, new_value, time.perf_counter() - start)
         if new_value < value * (1 + 1e-4):

@@ -7,6 +7,7 @@ import dataclasses
 
 # Association heuristics (`solvers.association`) and surrogates (`solvers.power`).
 ASSOCIATIONS = ("visit", "pf", "nearest")
+SCHEMES = ("tapc", "tpc", "tc", "fdma_tac")
 SURROGATES = ("pf", "maxmin", "alpha2")
 
 
@@ -22,6 +23,10 @@ class SolverSettings:
     # Rounds of refinement on Gamma_f itself after BCD (solvers.refine: exact scheduling and a
     # projected gradient); 0 = BCD/SCA alone, the solver before refinement.
     refine_rounds: int = 8
+    # The scheme whose restrictions the plan obeys (docs/model.md, "Schemes").
+    scheme: str = "tapc"
+    # Seconds after which no new round starts (the best plan so far is returned); None = none.
+    time_limit: float | None = None
 
     def __post_init__(self) -> None:
         if self.association not in ASSOCIATIONS:
@@ -37,5 +42,16 @@ class SolverSettings:
             raise ValueError(f"--max-rounds: must be >= 0, got {self.max_rounds}")
         if not self.tol >= 0:
             raise ValueError(f"--tol: must be >= 0, got {self.tol}")
+        if self.scheme not in SCHEMES:
+            raise ValueError(
+                f"--scheme: unknown value {self.scheme!r}; allowed: {', '.join(SCHEMES)}"
+            )
+        if self.scheme in ("tpc", "tc") and self.association != "nearest":
+            raise ValueError(
+                f"--association {self.association}: under --scheme {self.scheme} every GU asks "
+                "its largest-gain UAV; only nearest applies"
+            )
+        if self.time_limit is not None and not self.time_limit > 0:
+            raise ValueError(f"--time-limit: must be > 0 seconds, got {self.time_limit}")
         if self.refine_rounds < 0:
             raise ValueError(f"--refine-rounds: must be >= 0, got {self.refine_rounds}")

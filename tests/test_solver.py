@@ -9,7 +9,7 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from env import UplinkEnv, evaluate_plan, load_plan, load_scenario
+from env import UplinkEnv, evaluate_plan, load_plan, load_scenario, physics
 from policies.reference import cluster_users, hover_at_centres_plan, hover_at_start_plan
 from solvers import convex
 from solvers.association import ASSOCIATIONS, candidate_trajectories, matching
@@ -18,6 +18,7 @@ from solvers.bound import upper_bound_gbit
 from solvers.convex import BlockStats
 from solvers.links import LinkPlan, link_rates
 from solvers.power import build_power_block, power_step
+from solvers.schemes import rules_of
 from solvers.settings import SolverSettings
 from solvers.trajectory import KM, build_trajectory_block, trajectory_step
 
@@ -181,7 +182,7 @@ def test_cli_writes_the_plan_and_prints_json(tmp_path):
     assert report["metrics"]["violations"] == []
     assert 0 <= report["certified_gap"] < 1
     assert report["solver"]["rounds"] >= 1 and "compile_s" in report["solver"]
-    assert "round 1:" in proc.stderr  # progress goes to stderr
+    assert "round 1 (bcd):" in proc.stderr and "(refine)" in proc.stderr  # progress on stderr
     check = run_module(
         "env.evaluate", "--scenario", "scenarios/tiny.yaml", "--plan", str(out), "--json"
     )
@@ -241,7 +242,7 @@ def test_the_differentiable_objective_is_the_evaluators(tiny):
     from solvers.refine import Objective
 
     links, start, users = start_links(tiny)
-    objective = Objective(tiny, users, start)
+    objective = Objective(tiny, users, start, "shared")
     rates = objective.rates(
         torch.as_tensor(links.uav_xy), torch.as_tensor(links.served), torch.as_tensor(links.power)
     )
@@ -272,14 +273,15 @@ def test_the_scheduling_block_never_lowers_gamma_f(seed, enumerate_all):
     rng = np.random.default_rng(seed)
     links.power = np.where(links.served >= 0, rng.uniform(0.05, 1.0, links.power.shape), 0.0)
     links.served = np.where(rng.uniform(size=links.served.shape) < 0.3, -1, links.served)
-    before, _ = refine_module.exact_value(tiny, links, start, users)
+    rules = rules_of("tapc")
+    before, _ = refine_module.exact_value(tiny, links, start, users, rules)
     limit = refine_module.MAX_ENUMERATED
     refine_module.MAX_ENUMERATED = limit if enumerate_all else 1  # the assignment fallback
     try:
-        after_links = refine_module.schedule_block(tiny, links, start, users)
+        after_links = refine_module.schedule_block(tiny, links, start, users, rules)
     finally:
         refine_module.MAX_ENUMERATED = limit
-    after, feasible = refine_module.exact_value(tiny, after_links, start, users)
+    after, feasible = refine_module.exact_value(tiny, after_links, start, users, rules)
     assert feasible and after >= before
 
 
@@ -290,3 +292,79 @@ def test_refinement_beats_bcd_alone_stays_feasible_and_below_the_bound(tiny):
     assert refined.metrics.fairness_weighted_gbit > alone.metrics.fairness_weighted_gbit
     assert refined.metrics.fairness_weighted_gbit <= upper_bound_gbit(tiny)
     assert any(r.block == "refine" for r in refined.rounds)
+
+
+def test_the_bound_is_above_the_best_plan_of_a_fine_grid_with_interference():
+    """Two UAVs, two GUs 150 m apart, one slot: every position on a grid within reach, every
+    power level and every matching, scored by the env's physics; the bound holds above the
+    best and keeps interference (it is below the interference-free bound)."""
+    from solvers.bound import certified_bound, interference_free_slot_bounds
+
+    sc = load_scenario(ROOT / "scenarios" / "tiny.yaml").replace(
+        horizon=1,
+        num_users=2,
+        uav_start=[[200.0, 300.0], [400.0, 300.0]],
+        user_positions=[[225.0, 300.0], [375.0, 300.0]],
+        power_levels=6,
+    )
+    grid = np.linspace(-100.0, 100.0, 9)
+    offsets = np.array([(x, y) for x in grid for y in grid if x * x + y * y <= 100.0**2])
+    start = np.array(sc.uav_start)
+    pairs = np.array([(a, b) for a in range(len(offsets)) for b in range(len(offsets))])
+    xy = np.stack([start[0] + offsets[pairs[:, 0]], start[1] + offsets[pairs[:, 1]]], 1)
+    users = np.broadcast_to(np.array(sc.user_positions), (len(xy), 2, 2))
+    gain = physics.channel_gain(xy, users, sc.height, sc.rho0)  # [N,U,M]
+    best = 0.0
+    levels = sc.power_values
+    for association in ([1, 2], [2, 1], [1, 0], [0, 1], [2, 0], [0, 2]):
+        for p1 in levels:
+            for p2 in levels:
+                a = np.broadcast_to(np.array(association), (len(xy), 2))
+                power = np.broadcast_to(np.array([p1, p2]) * (np.array(association) > 0), a.shape)
+                rates, _ = physics.slot_rates(gain, a, power, sc.noise_power, sc.bandwidth)
+                value = physics.fairness_weighted_throughput(rates[:, None, :], sc.slot)
+                best = max(best, float(value.max()) / 1e9)
+    bound = certified_bound(sc)
+    assert bound.kind == "interference"
+    free = float(interference_free_slot_bounds(sc).sum()) * sc.slot / 1e9
+    assert best <= bound.gbit < free
+
+
+@pytest.mark.parametrize("scheme", ["tapc", "tpc", "tc", "fdma_tac"])
+def test_each_scheme_is_planned_under_its_restrictions(tiny, scheme):
+    result = solve_scenario(tiny, SolverSettings(scheme=scheme, refine_rounds=2))
+    plan, metrics = result.plan, result.metrics
+    assert metrics.violations == [] and metrics.fairness_weighted_gbit > 0
+    assert plan.spectrum == ("fdma" if scheme == "fdma_tac" else "shared")
+    users = np.broadcast_to(plan.user_xy, (tiny.horizon, *plan.user_xy.shape))
+    largest_gain = physics.channel_gain(plan.uav_xy, users, tiny.height, tiny.rho0).argmax(1) + 1
+    if scheme in ("tpc", "tc"):
+        assert np.array_equal(plan.association, largest_gain)
+    if scheme in ("tc", "fdma_tac"):
+        assert np.allclose(plan.power, tiny.p_max)
+    if scheme == "tapc":  # the free scheme plans at least as well as the restricted ones
+        for other in ("tpc", "tc"):
+            restricted = solve_scenario(tiny, SolverSettings(scheme=other, refine_rounds=2))
+            assert metrics.fairness_weighted_gbit >= restricted.metrics.fairness_weighted_gbit
+
+
+def test_a_scheme_that_fixes_the_association_refuses_another_heuristic():
+    proc = run_cli("--scheme", "tc", "--association", "pf")
+    assert proc.returncode == 2 and "only nearest applies" in proc.stderr
+
+
+def test_a_time_limit_returns_the_best_plan_so_far_or_one_line_when_too_short(
+    tmp_path, tiny, monkeypatch
+):
+    full = solve_scenario(tiny, SolverSettings())
+    clock = iter(range(10**6))  # a clock that advances one second at every reading
+    monkeypatch.setattr("solvers.bcd.time.perf_counter", lambda: float(next(clock)))
+    quick = solve_scenario(tiny, SolverSettings(time_limit=4.0))
+    monkeypatch.undo()
+    assert quick.metrics.violations == [] and 1 <= len(quick.rounds) < len(full.rounds)
+    out = tmp_path / "plan.npz"
+    proc = run_cli("--scenario", "scenarios/paper.yaml", "--time-limit", "0.001", "--out", out)
+    assert (
+        proc.returncode == 2 and "--time-limit 0.001 s: over before the first round" in proc.stderr
+    )
+    assert not out.exists()
