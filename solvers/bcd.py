@@ -92,7 +92,9 @@ def solve_scenario(
     settings: SolverSettings | None = None,
     progress: Callable[[RoundLog], None] | None = None,
 ) -> SolverResult:
-    """Plan the whole episode of `scenario` (its layout known in advance) by BCD over SCA."""
+    """Plan the whole episode of `scenario` (its layout known in advance) under the settings'
+    scheme: BCD over SCA blocks, then refinement on Gamma_f (`solvers.refine`); the best plan
+    by the evaluator, never one with a violation. No round starts after `time_limit`."""
     settings = settings or SolverSettings()
     size = scenario.horizon * scenario.num_uavs
     if size > MAX_UAV_SLOTS:
