@@ -2,9 +2,10 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
-from env import load_scenario
+from env import load_scenario, physics
 from marl.config import TrainConfig
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -42,3 +43,14 @@ def small_config(tmp_path, **kw) -> TrainConfig:
     )
     base.update(kw)
     return TrainConfig.flat(**base)
+
+
+def assert_scheme_rules(plan, scenario, scheme: str) -> None:
+    """The scheme's fixed rules (docs/model.md, "Schemes") hold in every slot of `plan`."""
+    assert plan.spectrum == ("fdma" if scheme == "fdma_tac" else "shared")
+    users = np.broadcast_to(plan.user_xy, (scenario.horizon, *plan.user_xy.shape))
+    gain = physics.channel_gain(plan.uav_xy, users, scenario.height, scenario.rho0)
+    if scheme in ("tpc", "tc"):
+        assert np.array_equal(plan.association, gain.argmax(1) + 1)
+    if scheme in ("tc", "fdma_tac"):
+        assert np.allclose(plan.power, scenario.p_max)

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import torch
 
-from env import Scenario, Split, UplinkEnv, physics, sample_layouts
+from env import Scenario, Split, UplinkEnv, sample_layouts
 from marl.buffer import EpisodeBuffer
 from marl.checkpoint import CheckpointError, load_checkpoint
 from marl.config import InputConfig, LearnerConfig, TrainConfig
@@ -22,7 +22,7 @@ from marl.mixers import QMixer, count_mixing_networks
 from marl.rollout import Team, run_episodes
 from marl.trainer import Trainer
 
-from .conftest import ROOT, run_module, small_config
+from .conftest import ROOT, assert_scheme_rules, run_module, small_config
 
 # A training run small enough for a test, from the command line.
 TINY_TRAIN = (
@@ -264,15 +264,8 @@ def test_each_scheme_trains_and_evaluates(tmp_path, scheme):
     policy = load_policy(trainer.checkpoint_path)
     assert set(policy.team.agents) == ({"uav"} if scheme == "tc" else {"uav", "user"})
     ((sc, plan, metrics),) = rollout_plans(policy, trainer.scenario, [0])
-    assert plan.spectrum == ("fdma" if scheme == "fdma_tac" else "shared")
     assert metrics.violations == []
-    # The scheme's fixed rules (docs/model.md "Schemes") hold in every slot of the plan.
-    users = np.broadcast_to(plan.user_xy, (sc.horizon, *plan.user_xy.shape))
-    largest_gain = physics.channel_gain(plan.uav_xy, users, sc.height, sc.rho0).argmax(1) + 1
-    if scheme in ("tpc", "tc"):
-        assert np.array_equal(plan.association, largest_gain)
-    if scheme in ("tc", "fdma_tac"):
-        assert np.allclose(plan.power, sc.p_max)
+    assert_scheme_rules(plan, sc, scheme)
 
 
 def test_maddpg_gumbel_actions_are_valid_under_the_masks():

@@ -22,7 +22,7 @@ from solvers.schemes import rules_of
 from solvers.settings import SolverSettings
 from solvers.trajectory import KM, build_trajectory_block, trajectory_step
 
-from .conftest import ROOT, run_module
+from .conftest import ROOT, assert_scheme_rules, run_module
 
 
 def start_links(scenario, association="nearest", name="cycle-5"):
@@ -335,13 +335,7 @@ def test_each_scheme_is_planned_under_its_restrictions(tiny, scheme):
     result = solve_scenario(tiny, SolverSettings(scheme=scheme, refine_rounds=2))
     plan, metrics = result.plan, result.metrics
     assert metrics.violations == [] and metrics.fairness_weighted_gbit > 0
-    assert plan.spectrum == ("fdma" if scheme == "fdma_tac" else "shared")
-    users = np.broadcast_to(plan.user_xy, (tiny.horizon, *plan.user_xy.shape))
-    largest_gain = physics.channel_gain(plan.uav_xy, users, tiny.height, tiny.rho0).argmax(1) + 1
-    if scheme in ("tpc", "tc"):
-        assert np.array_equal(plan.association, largest_gain)
-    if scheme in ("tc", "fdma_tac"):
-        assert np.allclose(plan.power, tiny.p_max)
+    assert_scheme_rules(plan, tiny, scheme)
     if scheme == "tapc":  # the free scheme plans at least as well as the restricted ones
         for other in ("tpc", "tc"):
             restricted = solve_scenario(tiny, SolverSettings(scheme=other, refine_rounds=2))
