@@ -15,6 +15,7 @@ import time
 from collections.abc import Callable
 
 import numpy as np
+import torch
 
 from env import Metrics, Plan, Scenario, evaluate_plan
 from policies.reference import cluster_users
@@ -85,6 +86,47 @@ def _rematch(kind: str, scenario: Scenario, links: LinkPlan, users, owner) -> Li
     served = matching(kind, scenario, links.uav_xy, users, owner)
     power = np.where(served == links.served, links.power, 1.0)
     return LinkPlan(links.uav_xy, served, np.where(served >= 0, power, 0.0))
+
+
+def restart_plans(
+    scenario: Scenario,
+    settings: SolverSettings,
+    rules,
+    uav_start: np.ndarray,
+    users: np.ndarray,
+    owner: np.ndarray,
+) -> list[LinkPlan]:
+    """`settings.restarts` diverse starts: BCD's candidate initial trajectories, then cycles
+    over random partitions of the GUs among the UAVs (seeded by the layout seed)."""
+    starts: list[LinkPlan] = []
+    rng = np.random.default_rng(scenario.seed)
+    candidates = list(candidate_trajectories(scenario, uav_start, users, owner).values())
+    while len(starts) < settings.restarts:
+        if candidates:
+            xy = candidates.pop(0)
+        else:
+            partition = rng.integers(0, scenario.num_uavs, scenario.num_users)
+            xy = candidate_trajectories(scenario, uav_start, users, partition)["cycle-10"]
+        served = matching(settings.association, scenario, xy, users, owner)
+        starts.append(
+            rules.rematch(scenario, LinkPlan(xy, served, np.where(served >= 0, 1.0, 0.0)), users)
+        )
+    return starts
+
+
+def _refine_one(job: tuple) -> LinkPlan:
+    torch.set_num_threads(1)  # one core per worker
+    return refine(*job[:6], None, job[6])
+
+
+def _refine_all(jobs: list[tuple], workers: int) -> list[LinkPlan]:
+    """Refine each start, in a process pool of `workers` when there are several."""
+    if workers <= 1 or len(jobs) <= 1:
+        return [refine(*job[:6], None, job[6]) for job in jobs]
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        return list(pool.map(_refine_one, jobs))
 
 
 def solve_scenario(
@@ -176,22 +218,20 @@ def solve_scenario(
             if progress:
                 progress(log)
 
-        links = refine(
-            scenario,
-            best_links,
-            uav_start,
-            users,
-            settings.refine_rounds,
-            rules,
-            refined,
-            deadline,
-        )
-        plan, metrics = score(links)
-        if (
-            not metrics.violations
-            and metrics.fairness_weighted_gbit > best_metrics.fairness_weighted_gbit
-        ):
-            best_plan, best_metrics = plan, metrics
+        starts = [best_links, *restart_plans(scenario, settings, rules, uav_start, users, owner)]
+        jobs = [
+            (scenario, start, uav_start, users, settings.refine_rounds, rules, deadline)
+            for start in starts
+        ]
+        first = refine(*jobs[0][:6], refined, deadline)
+        others = _refine_all(jobs[1:], settings.workers)
+        for links in [first, *others]:
+            plan, metrics = score(links)
+            if (
+                not metrics.violations
+                and metrics.fairness_weighted_gbit > best_metrics.fairness_weighted_gbit
+            ):
+                best_plan, best_metrics = plan, metrics
     return SolverResult(
         best_plan,
         best_metrics,

@@ -4,7 +4,7 @@ blocks with a heuristic association, scored by the env's evaluator.
     python -m solvers.bcd_sca --scenario scenarios/paper.yaml [--seed K] [--out plan.npz]
         [--json] [--association visit|pf|nearest] [--surrogate pf|maxmin|alpha2]
         [--max-rounds N] [--tol X] [--refine-rounds R] [--scheme tapc|tpc|tc|fdma_tac]
-        [--time-limit S] [--bound]
+        [--time-limit S] [--restarts N] [--workers K] [--bound]
 
 Each round re-derives the association from the current trajectory, takes one SCA step on the
 powers (`solvers.power`) and one on the trajectory (`solvers.trajectory`), and scores the plan
@@ -67,6 +67,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="seconds after which no new round starts; the best plan so far is kept",
     )
     parser.add_argument(
+        "--restarts", type=int, default=0, help="extra starts refined beside BCD's best plan"
+    )
+    parser.add_argument(
+        "--workers", type=int, default=1, help="processes refining the starts at once"
+    )
+    parser.add_argument(
         "--scheme",
         default=SolverSettings.scheme,
         choices=SCHEMES,
@@ -86,6 +92,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         args.refine_rounds,
         args.scheme,
         args.time_limit,
+        args.restarts,
+        args.workers,
     )
     if args.bound and args.scheme == "fdma_tac":
         raise ValueError("--bound: the certified bound is for one shared band, not fdma_tac")

@@ -27,6 +27,12 @@ class SolverSettings:
     scheme: str = "tapc"
     # Seconds after which no new round starts (the best plan so far is returned); None = none.
     time_limit: float | None = None
+    # Extra starts refined beside BCD's best plan: BCD's candidate initial trajectories, then
+    # random partitions of the GUs among the UAVs; the best refined plan wins. 0 by default:
+    # on seeds 0 and 8 of the paper scenario they gained at most 1.3 Gbit (docs/results.md).
+    restarts: int = 0
+    # Processes refining the starts at once (1 = in this process).
+    workers: int = 1
 
     def __post_init__(self) -> None:
         if self.association not in ASSOCIATIONS:
@@ -53,5 +59,10 @@ class SolverSettings:
             )
         if self.time_limit is not None and not self.time_limit > 0:
             raise ValueError(f"--time-limit: must be > 0 seconds, got {self.time_limit}")
+        if self.restarts < 0 or self.workers < 1:
+            raise ValueError(
+                f"--restarts must be >= 0 and --workers >= 1, got {self.restarts} and "
+                f"{self.workers}"
+            )
         if self.refine_rounds < 0:
             raise ValueError(f"--refine-rounds: must be >= 0, got {self.refine_rounds}")

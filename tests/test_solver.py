@@ -362,3 +362,12 @@ def test_a_time_limit_returns_the_best_plan_so_far_or_one_line_when_too_short(
         proc.returncode == 2 and "--time-limit 0.001 s: over before the first round" in proc.stderr
     )
     assert not out.exists()
+
+
+def test_restarts_in_a_process_pool_never_do_worse_than_one_start(tiny):
+    one = solve_scenario(tiny, SolverSettings(refine_rounds=2))
+    several = solve_scenario(tiny, SolverSettings(refine_rounds=2, restarts=3, workers=2))
+    assert several.metrics.violations == []
+    assert several.metrics.fairness_weighted_gbit >= one.metrics.fairness_weighted_gbit
+    proc = run_cli("--restarts", "-1")
+    assert proc.returncode == 2 and "--restarts must be >= 0" in proc.stderr
