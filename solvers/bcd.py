@@ -83,9 +83,7 @@ def surrogate_value(scenario: Scenario, links: LinkPlan, users: np.ndarray, kind
 
 def _rematch(kind: str, scenario: Scenario, links: LinkPlan, users, owner) -> LinkPlan:
     """Re-derive the matching on the current trajectory; links that change start at Pmax."""
-    served = matching(kind, scenario, links.uav_xy, users, owner)
-    power = np.where(served == links.served, links.power, 1.0)
-    return LinkPlan(links.uav_xy, served, np.where(served >= 0, power, 0.0))
+    return links.with_matching(matching(kind, scenario, links.uav_xy, users, owner))
 
 
 def restart_plans(

@@ -29,6 +29,12 @@ class LinkPlan:
     def copy(self) -> LinkPlan:
         return LinkPlan(self.uav_xy.copy(), self.served.copy(), self.power.copy())
 
+    def with_matching(self, served: np.ndarray) -> LinkPlan:
+        """The same trajectory with matching `served`: links that stay keep their power, new
+        ones start at Pmax."""
+        power = np.where(served == self.served, self.power, 1.0)
+        return LinkPlan(self.uav_xy, served, np.where(served >= 0, power, 0.0))
+
     def association_power(self, scenario: Scenario, num_users: int):
         """association [T,M] (u+1 for each matched, powered GU) and power [T,M] in W."""
         t_len = self.served.shape[0]

@@ -48,9 +48,7 @@ class SchemeRules:
         that stay keep their power, new ones start at Pmax); otherwise the links as they are."""
         if self.free_association:
             return self.normalize(links)
-        served = nearest_matching(scenario, links.uav_xy, users)
-        power = np.where(served == links.served, links.power, 1.0)
-        return self.normalize(LinkPlan(links.uav_xy, served, np.where(served >= 0, power, 0.0)))
+        return self.normalize(links.with_matching(nearest_matching(scenario, links.uav_xy, users)))
 
     def plan(
         self, scenario: Scenario, links: LinkPlan, uav_start: np.ndarray, users: np.ndarray
