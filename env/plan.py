@@ -41,20 +41,13 @@ _WANTED = {
 }
 
 
-def _is_array_like(value: Any) -> bool:
-    try:
-        np.asarray(value)
-    except (TypeError, ValueError):
-        return False
-    return True
-
-
 def _describe(value: Any) -> str:
     """A value's kind and shape, never its contents (an array can be huge)."""
-    if _is_array_like(value):
+    try:
         array = np.asarray(value)
-        return f"a {array.dtype} array of shape {list(array.shape)}"
-    return f"a {type(value).__name__}"
+    except (TypeError, ValueError):
+        return f"a {type(value).__name__}"
+    return f"a {array.dtype} array of shape {list(array.shape)}"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -76,20 +69,19 @@ class Plan:
     def __post_init__(self) -> None:
         for name in _ARRAYS:
             value = getattr(self, name)
-            kind = np.asarray(value).dtype.kind if _is_array_like(value) else "O"
-            # Booleans would read as UAV 1 or power 1 W, complex numbers lose their imaginary
-            # part: both are refused rather than converted.
-            if kind not in "iuf":
-                raise PlanError(f"{name}: expected {_WANTED[name]}, got {_describe(value)}")
             try:
-                array = np.asarray(value, dtype=np.int64 if name == "association" else float)
+                raw = np.asarray(value)
             except (TypeError, ValueError):
                 got = _describe(value)
                 raise PlanError(f"{name}: expected {_WANTED[name]}, got {got}") from None
-            if name == "association" and np.asarray(value).dtype.kind == "f":
-                raw = np.asarray(value, dtype=float)
+            # Booleans would read as UAV 1 or power 1 W, complex numbers lose their imaginary
+            # part: both are refused rather than converted.
+            if raw.dtype.kind not in "iuf":
+                raise PlanError(f"{name}: expected {_WANTED[name]}, got {_describe(raw)}")
+            if name == "association" and raw.dtype.kind == "f":
                 if not (np.isfinite(raw).all() and (raw == np.round(raw)).all()):
                     raise PlanError("association: expected integers 0..U")
+            array = raw.astype(np.int64 if name == "association" else float)
             if name != "association" and not np.isfinite(array).all():
                 raise PlanError(f"{name}: contains NaN or infinite values")
             object.__setattr__(self, name, array)

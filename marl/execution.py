@@ -22,7 +22,6 @@ from marl.deploy import NumpyAgent
 from marl.inputs import AgentInputs, effective_inputs
 from marl.learner import build_agents
 from marl.rollout import Actor, RuleActor, Team, run_episodes
-from policies.local_rule import LocalRule
 
 
 @dataclasses.dataclass
@@ -116,8 +115,9 @@ def decision_latency(policy: Policy, scenario: Scenario, repeats: int = 300) -> 
     local rule also runs the rule on board (numpy, in both): its time is included."""
     env = policy.make_env(scenario, 1)
     out = env.reset(seed=0)
-    obs, _ = AgentInputs(env, policy.team.inputs).observe(out)
-    rule = LocalRule(env.scenario, env.scheme) if policy.team.inputs.rule_advice else None
+    inputs = AgentInputs(env, policy.team.inputs)
+    obs, _ = inputs.observe(out)
+    rule = inputs.rule  # the advice's rule (None without advice)
     raw = {"uav": out.uav_obs[0].numpy(), "user": out.user_obs[0].numpy()}
     agents = list(policy.team.agents.items())
     deployed = {kind: NumpyAgent(net) for kind, net in agents}

@@ -36,13 +36,12 @@ class AgentInputs:
         self.scenario: Scenario = env.scenario
         self.layout: ObsLayout = env.obs_layout
         self.moves = env.layout.num_uav_actions
-        self.user_actions = env.layout.num_user_actions
-        self.device, self.dtype = env.device, env.dtype
+        self.num_user_actions = env.layout.num_user_actions
         s, u, m = env.scenario, env.num_uavs, env.num_users
         self.uav_dim = env.uav_obs_dim + (u if inputs.agent_id else 0) + int(inputs.time)
         self.uav_dim += self.moves * (int(inputs.last_action) + int(inputs.rule_advice))
         self.user_dim = env.user_obs_dim + (m if inputs.agent_id else 0) + int(inputs.time)
-        self.user_dim += self.user_actions if inputs.rule_advice else 0
+        self.user_dim += self.num_user_actions if inputs.rule_advice else 0
         self.state_dim = env.state_dim + int(inputs.time)
         self.rule = LocalRule(s, env.scheme) if inputs.rule_advice else None
         self.relative = s.area / s.sense_range if inputs.relative_scale == "sense" else None
@@ -86,7 +85,7 @@ class AgentInputs:
             uav.append(self._one_hot(advice, self.moves, opts))
             if n_user:
                 advice = self.rule.user_actions(out.user_obs.cpu().numpy())
-                user.append(self._one_hot(advice, self.user_actions, opts))
+                user.append(self._one_hot(advice, self.num_user_actions, opts))
         obs = {"uav": torch.cat(uav, -1)}
         if n_user:
             obs["user"] = torch.cat(user, -1)

@@ -90,15 +90,16 @@ def restart_plans(
     scenario: Scenario,
     settings: SolverSettings,
     rules,
+    initial: dict[str, np.ndarray],
     uav_start: np.ndarray,
     users: np.ndarray,
     owner: np.ndarray,
 ) -> list[LinkPlan]:
-    """`settings.restarts` diverse starts: BCD's candidate initial trajectories, then cycles
-    over random partitions of the GUs among the UAVs (seeded by the layout seed)."""
+    """`settings.restarts` diverse starts: BCD's candidate initial trajectories `initial`,
+    then cycles over random partitions of the GUs among the UAVs (seeded by the layout seed)."""
     starts: list[LinkPlan] = []
     rng = np.random.default_rng(scenario.seed)
-    candidates = list(candidate_trajectories(scenario, uav_start, users, owner).values())
+    candidates = list(initial.values())
     while len(starts) < settings.restarts:
         if candidates:
             xy = candidates.pop(0)
@@ -154,7 +155,8 @@ def solve_scenario(
 
     # The start decides much of the result: try each candidate trajectory with the heuristic.
     best: tuple[float, str, LinkPlan, Plan, Metrics] | None = None
-    for name, xy in candidate_trajectories(scenario, uav_start, users, owner).items():
+    initial = candidate_trajectories(scenario, uav_start, users, owner)
+    for name, xy in initial.items():
         served = matching(settings.association, scenario, xy, users, owner)
         links = LinkPlan(xy, served, np.where(served >= 0, 1.0, 0.0))
         plan, metrics = score(links)
@@ -216,7 +218,10 @@ def solve_scenario(
             if progress:
                 progress(log)
 
-        starts = [best_links, *restart_plans(scenario, settings, rules, uav_start, users, owner)]
+        starts = [
+            best_links,
+            *restart_plans(scenario, settings, rules, initial, uav_start, users, owner),
+        ]
         jobs = [
             (scenario, start, uav_start, users, settings.refine_rounds, rules, deadline)
             for start in starts
