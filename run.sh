@@ -12,10 +12,10 @@ setup() {
   if [ ! -x "$VENV/bin/python" ]; then
     python3 -m venv "$VENV"
   fi
-  if ! "$VENV/bin/python" -c "import cli, env, policies, marl, solvers, experiments, pytest, cvxpy, torch" 2>/dev/null; then
+  if ! "$VENV/bin/python" -c "import cli, env, policies, marl, solvers, experiments, pytest, cvxpy, torch, ray" 2>/dev/null; then
     "$VENV/bin/pip" install --quiet --upgrade pip
     "$VENV/bin/pip" install --quiet "$TORCH_SPEC"
-    "$VENV/bin/pip" install --quiet -e ".[dev]"
+    "$VENV/bin/pip" install --quiet -e ".[dev,cluster]"
   fi
 }
 

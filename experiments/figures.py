@@ -4,6 +4,7 @@ learning curves. Each says what it shows in its title, axes and legend."""
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import matplotlib
@@ -32,6 +33,16 @@ def label(method: str) -> str:
     for scheme in ("fdma_tac", "tapc", "tpc", "tc"):
         text = text.replace(scheme, scheme.upper().replace("_", "-"))
     return text.replace("_no_advice", ", paper method").replace("_full_sensing", ", full sensing")
+
+
+def _save(fig, path: str | Path) -> Path:
+    """Write the figure whole or not at all (a temporary file renamed over the name)."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp")
+    fig.savefig(tmp, dpi=110, format=path.suffix.lstrip(".") or "png")
+    plt.close(fig)
+    os.replace(tmp, path)
+    return path
 
 
 def _microseconds(us: float) -> str:
@@ -72,9 +83,7 @@ def plot_trajectories(
     if title:
         fig.suptitle(title)
     fig.tight_layout(rect=(0, 0.045 * rows + 0.02 / len(plans), 1, 1))
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return Path(path)
+    return _save(fig, path)
 
 
 def plot_association_power(plans: dict[str, Plan], p_max: float, path: str | Path) -> Path:
@@ -100,9 +109,7 @@ def plot_association_power(plans: dict[str, Plan], p_max: float, path: str | Pat
         )  # fmt: skip
         axes[1][col].set(xlabel="slot", ylabel="GU", yticks=range(1, m + 1))
         fig.colorbar(power, ax=axes[1][col]).set_label("power / Pmax")
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return Path(path)
+    return _save(fig, path)
 
 
 def plot_gaps(summary: dict[str, dict], path: str | Path, seeds: str = "") -> Path:
@@ -125,9 +132,7 @@ def plot_gaps(summary: dict[str, dict], path: str | Path, seeds: str = "") -> Pa
     ax.set_title("Gap to the centralized plan" + (f", {seeds}" if seeds else ""))
     ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=2)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return Path(path)
+    return _save(fig, path)
 
 
 def plot_timing(solver_s: float, latency: dict[str, dict[str, float]], path: str | Path) -> Path:
@@ -157,9 +162,7 @@ def plot_timing(solver_s: float, latency: dict[str, dict[str, float]], path: str
     ax.set_title("Decision time against one centralized solve")
     ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=2)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return Path(path)
+    return _save(fig, path)
 
 
 def plot_curves(
@@ -173,6 +176,65 @@ def plot_curves(
     ax.set(xlabel="training episodes", ylabel="fairness-weighted throughput (Gbit)", title=title)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return Path(path)
+    return _save(fig, path)
+
+
+SCHEME_COLOURS = {"tapc": "C0", "tpc": "C1", "tc": "C2", "fdma_tac": "C3"}
+# The issue's convention: MARL solid, the solver dashed, the rule dotted (hover: dash-dot).
+METHOD_STYLES = {"marl": "-", "solver": "--", "rule": ":", "hover": "-."}
+METHOD_NAMES = {
+    "marl": "HC-QMIX (MARL)",
+    "solver": "BCD/SCA (centralized)",
+    "rule": "local rule",
+    "hover": "hover at centres",
+}
+SWEEP_PANELS = (
+    ("total_gbit", "total throughput (Gbit)"),
+    ("final_jain", "Jain fairness index (final slot)"),
+    ("fairness_weighted_gbit", "fairness-weighted throughput (Gbit)"),
+    ("gap_to_solver", "gap to the solver (%)"),
+)
+
+
+def plot_sweep(rows: list[dict], xlabel: str, path: str | Path, title: str) -> Path:
+    """Figures 6-8 style: total throughput, Jain and Gamma_f against the swept value, one
+    colour per scheme and one line style per method, error bars one standard deviation over
+    layouts; and a fourth panel the paper lacks, each method's gap to the solver."""
+    fig, axes = plt.subplots(1, 4, figsize=(19, 4.4))
+    for ax, (metric, ylabel) in zip(axes, SWEEP_PANELS, strict=True):
+        for scheme, colour in SCHEME_COLOURS.items():
+            for method, style in METHOD_STYLES.items():
+                line = sorted(
+                    (r for r in rows if r["scheme"] == scheme and r["method"] == method),
+                    key=lambda r: r["value"],
+                )
+                if metric == "gap_to_solver":
+                    line = [r for r in line if r["gap_to_solver"] is not None]
+                    if method == "solver":
+                        continue
+                    if line:
+                        ax.plot(
+                            [r["value"] for r in line],
+                            [100 * r["gap_to_solver"] for r in line],
+                            style, color=colour, marker=".",
+                        )  # fmt: skip
+                    continue
+                if line:
+                    ax.errorbar(
+                        [r["value"] for r in line],
+                        [r[f"{metric}_mean"] for r in line],
+                        yerr=[r[f"{metric}_std"] for r in line],
+                        fmt=style, color=colour, marker=".", capsize=3, lw=1.4,
+                    )  # fmt: skip
+        ax.set(xlabel=xlabel, ylabel=ylabel)
+        ax.grid(alpha=0.3)
+    schemes = sorted({r["scheme"] for r in rows}, key=list(SCHEME_COLOURS).index)
+    methods = sorted({r["method"] for r in rows}, key=list(METHOD_STYLES).index)
+    handles = [
+        Line2D([], [], color=SCHEME_COLOURS[s], lw=6, label=s.upper().replace("_", "-"))
+        for s in schemes
+    ] + [Line2D([], [], color="k", ls=METHOD_STYLES[m], label=METHOD_NAMES[m]) for m in methods]
+    fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=9, frameon=False)
+    fig.suptitle(title)
+    fig.tight_layout(rect=(0, 0.08, 1, 0.95))
+    return _save(fig, path)

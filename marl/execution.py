@@ -74,12 +74,15 @@ def rollout_plans(
 
 
 def local_rule_plans(
-    scenario: Scenario, seeds: Sequence[int], sense_range: float | None = None
+    scenario: Scenario,
+    seeds: Sequence[int],
+    sense_range: float | None = None,
+    scheme: str = "tapc",
 ) -> list[tuple[Scenario, Plan, Metrics]]:
-    """The local rule (TAPC) on the layouts of `seeds`, observing with `sense_range`
+    """The local rule under `scheme` on the layouts of `seeds`, observing with `sense_range`
     (default: the scenario's); physics and scoring stay the scenario's."""
     sensing = scenario if sense_range is None else scenario.replace(sense_range=sense_range)
-    env = UplinkEnv(sensing, num_envs=len(seeds), scheme="tapc")
+    env = UplinkEnv(sensing, num_envs=len(seeds), scheme=scheme)
     return play_layouts(env, RuleActor(env), scenario, seeds)
 
 

@@ -81,7 +81,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument(
         "--bound",
         action="store_true",
-        help="also print the certified bound (shared spectrum: TAPC, TPC, TC)",
+        help="also print the certified bound (solvers.bound; FDMA-TAC's on the UAVs' own bands)",
     )
     args = parser.parse_args(argv)
     settings = SolverSettings(
@@ -95,8 +95,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         args.restarts,
         args.workers,
     )
-    if args.bound and args.scheme == "fdma_tac":
-        raise ValueError("--bound: the certified bound is for one shared band, not fdma_tac")
     # Imported after parsing: --help and argument errors answer without loading the solver.
     from env import load_scenario
     from solvers.bcd import RoundLog, solve_scenario
@@ -128,7 +126,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     report = {"metrics": result.metrics.to_dict(), "solver": result.stats()}
     report["settings"] = dataclasses.asdict(settings)
     if args.bound:
-        bound = certified_bound(scenario)
+        bound = certified_bound(scenario, "fdma" if args.scheme == "fdma_tac" else "shared")
         report["upper_bound_gbit"] = bound.gbit
         report["upper_bound_kind"] = bound.kind
         report["certified_gap"] = 1.0 - result.metrics.fairness_weighted_gbit / bound.gbit

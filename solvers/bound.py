@@ -46,7 +46,9 @@ MAX_BOXES = 200_000  # (set, box) pairs per slot at most for the interference bo
 @dataclasses.dataclass(frozen=True)
 class Bound:
     gbit: float
-    kind: str  # "interference" (both bounds, per slot the smaller) or "interference-free"
+    # "interference" (both bounds, per slot the smaller), "interference-free" (bound 1 alone) or
+    # "fdma" (bound 1 on the UAVs' own bands)
+    kind: str
 
 
 def _snr_gain(scenario: Scenario, d: np.ndarray) -> np.ndarray:
@@ -55,14 +57,18 @@ def _snr_gain(scenario: Scenario, d: np.ndarray) -> np.ndarray:
     return scenario.p_max * gain / scenario.noise_power
 
 
-def interference_free_slot_bounds(scenario: Scenario) -> np.ndarray:
-    """Bound 1 for every slot [T], in bit/s."""
+def interference_free_slot_bounds(scenario: Scenario, spectrum: str = "shared") -> np.ndarray:
+    """Bound 1 for every slot [T], in bit/s. Under FDMA (FDMA-TAC) each UAV owns the band
+    B/U with noise N/U and no interference, so a pair's rate is (B/U) log2(1 + U SNR): the
+    same matching argument, exact about interference rather than a relaxation of it."""
     uav_start, users = scenario.layout()
     dist = np.linalg.norm(uav_start[:, None, :] - users[None, :, :], axis=-1)  # [U,M]
+    share = scenario.num_uavs if spectrum == "fdma" else 1
     out = np.zeros(scenario.horizon)
     for t in range(1, scenario.horizon + 1):
         d_min = np.maximum(0.0, dist - t * scenario.step_length)
-        rate = scenario.bandwidth * np.log2(1.0 + _snr_gain(scenario, d_min))
+        snr = share * _snr_gain(scenario, d_min)
+        rate = scenario.bandwidth / share * np.log2(1.0 + snr)
         rows, cols = linear_sum_assignment(rate, maximize=True)
         out[t - 1] = rate[rows, cols].sum()
     return out
@@ -117,8 +123,12 @@ def interference_slot_bound(scenario: Scenario) -> float | None:
     )
 
 
-def certified_bound(scenario: Scenario) -> Bound:
-    """tau sum_t min(bound 1, bound 2) in Gbit, and which bounds were used."""
+def certified_bound(scenario: Scenario, spectrum: str = "shared") -> Bound:
+    """tau sum_t min(bound 1, bound 2) in Gbit, and which bounds were used; under FDMA
+    (`spectrum="fdma"`) bound 1 on the UAVs' own bands, which has no interference to bound."""
+    if spectrum == "fdma":
+        free = interference_free_slot_bounds(scenario, spectrum)
+        return Bound(float(free.sum()) * scenario.slot / 1e9, "fdma")
     free = interference_free_slot_bounds(scenario)
     with_interference = interference_slot_bound(scenario)
     if with_interference is None:
