@@ -227,6 +227,7 @@ def plot_sweep(rows: list[dict], xlabel: str, path: str | Path, title: str) -> P
                         fmt=style, color=colour, marker=".", capsize=3, lw=1.4,
                     )  # fmt: skip
         ax.set(xlabel=xlabel, ylabel=ylabel)
+        ax.set_xticks(sorted({r["value"] for r in rows}))  # the swept values, not 1.5 UAVs
         ax.grid(alpha=0.3)
     schemes = sorted({r["scheme"] for r in rows}, key=list(SCHEME_COLOURS).index)
     methods = sorted({r["method"] for r in rows}, key=list(METHOD_STYLES).index)

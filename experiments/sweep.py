@@ -70,6 +70,10 @@ def summarize(results: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
         row["infeasible"] = sum(x["violations"] > 0 for x in layouts)
         bounds = [t["bound_gbit"] for t in tasks if t.get("bound_gbit") is not None]
         row["bound_gbit_mean"] = statistics.mean(bounds) if bounds else None
+        row["bound_kind"] = ",".join(sorted({t["bound_kind"] for t in tasks if bounds})) or None
+        row["certified_gap"] = (
+            1.0 - row["fairness_weighted_gbit_mean"] / row["bound_gbit_mean"] if bounds else None
+        )
         row["gap_to_solver"] = _gap(layouts, groups.get((value, scheme, "solver"), []))
         if method == "marl":
             row["training_minutes"] = statistics.mean(t["training"]["minutes"] for t in tasks)

@@ -330,6 +330,48 @@ def test_the_bound_is_above_the_best_plan_of_a_fine_grid_with_interference():
     assert best <= bound.gbit < free
 
 
+def test_the_fdma_bound_is_reached_where_hovering_over_each_gu_is_optimal(tiny):
+    """FDMA-TAC has no interference, so its bound (each UAV's own band B/U, the matching of
+    the best rates within reach) is exact in one slot where two UAVs can reach a GU each:
+    the best plan of a grid that contains those positions meets it. Random FDMA-TAC plans
+    and the solver's stay below it on the tiny scenario."""
+    from solvers.bound import certified_bound
+
+    sc = tiny.replace(
+        horizon=1,
+        num_users=2,
+        uav_start=[[200.0, 300.0], [400.0, 300.0]],
+        user_positions=[[225.0, 300.0], [375.0, 300.0]],
+    )
+    grid = np.linspace(-100.0, 100.0, 9)  # steps of 25 m: each UAV can stand over its GU
+    xy = np.array([[[200.0 + a, 300.0], [400.0 + b, 300.0]] for a in grid for b in grid])
+    users = np.broadcast_to(np.array(sc.user_positions), (len(xy), 2, 2))
+    gain = physics.channel_gain(xy, users, sc.height, sc.rho0)
+    best = 0.0
+    for association in ([1, 2], [2, 1], [1, 0], [0, 1], [2, 0], [0, 2]):
+        a = np.broadcast_to(np.array(association), (len(xy), 2))
+        power = np.where(a > 0, sc.p_max, 0.0)
+        rates, _ = physics.slot_rates(gain, a, power, sc.noise_power, sc.bandwidth, "fdma")
+        value = physics.fairness_weighted_throughput(rates[:, None, :], sc.slot)
+        best = max(best, float(value.max()) / 1e9)
+    bound = certified_bound(sc, "fdma")
+    assert bound.kind == "fdma" and best == pytest.approx(bound.gbit, rel=1e-12)  # exact
+
+    bound = certified_bound(tiny, "fdma").gbit
+    env = UplinkEnv(tiny, num_envs=8, scheme="fdma_tac")
+    start, users = tiny.layout()
+    env.reset(seed=0, uav_start=start, user_xy=users)
+    gen = torch.Generator().manual_seed(0)
+    for _ in range(tiny.horizon):
+        env.step(
+            torch.randint(4, (8, tiny.num_uavs), generator=gen),
+            torch.randint(env.layout.num_user_actions, (8, tiny.num_users), generator=gen),
+        )
+    values = [evaluate_plan(tiny, env.plan(b)).fairness_weighted_gbit for b in range(8)]
+    solved = solve_scenario(tiny, SolverSettings(scheme="fdma_tac", refine_rounds=2))
+    assert max([*values, solved.metrics.fairness_weighted_gbit]) <= bound
+
+
 @pytest.mark.parametrize("scheme", ["tapc", "tpc", "tc", "fdma_tac"])
 def test_each_scheme_is_planned_under_its_restrictions(tiny, scheme):
     result = solve_scenario(tiny, SolverSettings(scheme=scheme, refine_rounds=2))

@@ -160,8 +160,8 @@ def test_the_gap_pairs_each_method_with_the_solver_on_the_same_layouts():
                 **extra}  # fmt: skip
 
     results = {
-        "s0": result("solver", [(0, 100.0)], bound_gbit=200.0),
-        "s1": result("solver", [(1, 300.0)], bound_gbit=400.0),
+        "s0": result("solver", [(0, 100.0)], bound_gbit=200.0, bound_kind="interference"),
+        "s1": result("solver", [(1, 300.0)], bound_gbit=400.0, bound_kind="interference"),
         # MARL scored on layouts 0-2; layout 2 has no solver plan, so it is left out of the gap.
         "m": result(
             "marl", [(0, 50.0), (1, 150.0), (2, 999.0)], training={"minutes": 1.0, "episodes": 8}
@@ -172,3 +172,4 @@ def test_the_gap_pairs_each_method_with_the_solver_on_the_same_layouts():
     assert set(rows) == {"solver", "marl"}
     assert rows["marl"]["gap_to_solver"] == pytest.approx(0.5)
     assert rows["solver"]["bound_gbit_mean"] == 300.0 and rows["marl"]["layouts"] == 3
+    assert rows["solver"]["certified_gap"] == pytest.approx(1 - 200.0 / 300.0)
