@@ -1,7 +1,8 @@
 """Solver runtime and quality: prints one JSON object.
 
-- wall time, rounds, the cvxpy-compile / Clarabel split, Gamma_f of the default and of
-  BCD/SCA alone, and the certified bound on tiny, paper, u5m10 (5 UAVs, 10 GUs, 300 slots),
+- wall time, rounds, the cvxpy-compile / Clarabel split, Gamma_f of the default, of the
+  previous default (`PREVIOUS`: no restarts) and of BCD/SCA alone, and the certified bound
+  on tiny, paper, u5m10 (5 UAVs, 10 GUs, 300 slots),
   u8m16 (8, 16, 150) and u10m30 (10, 30, 150);
 - on seeds 0-9 of the paper scenario: Gamma_f of the solver (its defaults), of BCD/SCA alone
   (`refine_rounds=0`, the solver before refinement), of its initial heuristic plan and of the
@@ -23,6 +24,10 @@ from solvers.bcd import solve_scenario
 from solvers.bound import certified_bound, interference_free_slot_bounds, upper_bound_gbit
 from solvers.settings import SolverSettings
 
+# The default before the roaming restarts (2026-12-14): BCD/SCA, then refinement of its best
+# plan alone, in one process.
+PREVIOUS = SolverSettings(restarts=0, workers=1)
+
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -34,6 +39,7 @@ def main() -> None:
         scenario = load_scenario(f"scenarios/{name}.yaml")
         result = solve_scenario(scenario, settings)
         bcd_only = solve_scenario(scenario, dataclasses.replace(settings, refine_rounds=0))
+        previous = solve_scenario(scenario, PREVIOUS)
         bound = certified_bound(scenario)
         stats = result.stats()
         out["scenarios"][name] = {
@@ -44,6 +50,8 @@ def main() -> None:
             "fairness_weighted_gbit": round(result.metrics.fairness_weighted_gbit, 3),
             "bcd_only_gbit": round(bcd_only.metrics.fairness_weighted_gbit, 3),
             "bcd_only_wall_s": round(bcd_only.wall_s, 3),
+            "previous_gbit": round(previous.metrics.fairness_weighted_gbit, 3),
+            "previous_wall_s": round(previous.wall_s, 3),
             "upper_bound_gbit": round(bound.gbit, 3),
             "upper_bound_kind": bound.kind,
             "violations": len(result.metrics.violations) + len(bcd_only.metrics.violations),
@@ -53,6 +61,7 @@ def main() -> None:
         scenario = paper.replace(seed=seed)
         result = solve_scenario(scenario, settings)
         bcd_only = solve_scenario(scenario, dataclasses.replace(settings, refine_rounds=0))
+        previous = solve_scenario(scenario, PREVIOUS)
         hover = evaluate_plan(scenario, hover_at_centres_plan(scenario)).fairness_weighted_gbit
         out["paper_seeds"].append(
             {
@@ -60,6 +69,8 @@ def main() -> None:
                 "solver_gbit": round(result.metrics.fairness_weighted_gbit, 3),
                 "bcd_only_gbit": round(bcd_only.metrics.fairness_weighted_gbit, 3),
                 "bcd_only_wall_s": round(bcd_only.wall_s, 3),
+                "previous_gbit": round(previous.metrics.fairness_weighted_gbit, 3),
+                "previous_wall_s": round(previous.wall_s, 3),
                 "initial_gbit": round(result.initial_metrics.fairness_weighted_gbit, 3),
                 "hover_centres_gbit": round(hover, 3),
                 "upper_bound_gbit": round(upper_bound_gbit(scenario), 3),
@@ -73,6 +84,9 @@ def main() -> None:
     out["summary"] = {
         "mean_solver_gbit": statistics.mean(r["solver_gbit"] for r in rows),
         "mean_bcd_only_gbit": statistics.mean(r["bcd_only_gbit"] for r in rows),
+        "mean_previous_gbit": statistics.mean(r["previous_gbit"] for r in rows),
+        "mean_previous_wall_s": statistics.mean(r["previous_wall_s"] for r in rows),
+        "seeds_below_previous": sum(r["solver_gbit"] < r["previous_gbit"] - 1e-9 for r in rows),
         "mean_ratio_solver_over_bcd_only": statistics.mean(
             r["solver_gbit"] / r["bcd_only_gbit"] for r in rows
         ),

@@ -63,10 +63,13 @@ def _solver(task: Task, scenario) -> dict[str, Any]:
     from solvers.settings import SolverSettings
 
     sc = scenario.replace(seed=task.seed)
-    result = solve_scenario(sc, SolverSettings(scheme=task.scheme))
+    # The solver's defaults, its restarts refined in this process: a task has one CPU.
+    settings = SolverSettings(scheme=task.scheme, workers=1)
+    result = solve_scenario(sc, settings)
     bound = certified_bound(sc, "fdma" if task.scheme == "fdma_tac" else "shared")
     return {
         "layouts": [_layout_row(task.seed, result.metrics)],
+        "solver_settings": dataclasses.asdict(settings),
         "bound_gbit": bound.gbit,
         "bound_kind": bound.kind,
         # The solver's powers are continuous in [0, Pmax], a relaxation of the b levels.

@@ -120,3 +120,32 @@ def candidate_trajectories(
             xy[:, u] = route(scenario, uav_start[u], waypoints, dwell, t_len)
         candidates[f"cycle-{dwell}"] = xy
     return candidates
+
+
+def roaming_trajectories(
+    scenario: Scenario, uav_start: np.ndarray, users: np.ndarray, dwell: int = 5
+) -> list[np.ndarray]:
+    """One start [T,U,2] per UAV u: u roams a tour of the GUs the others leave, the others fly
+    to one GU each (the assignment nearest their starts) and hover over it. Plans of this
+    shape, one UAV time-sharing the GUs that no UAV hovers over, are what BCD's clustered
+    starts miss (they were found by an independent optimizer, issue #13). With no GU left
+    the roamer tours them all."""
+    t_len, u_len = scenario.horizon, len(uav_start)
+    out = []
+    for roamer in range(u_len):
+        others = [u for u in range(u_len) if u != roamer]
+        xy = np.zeros((t_len, u_len, 2))
+        taken: set[int] = set()
+        if others:
+            dist = np.linalg.norm(uav_start[others][:, None] - users[None], axis=-1)
+            rows, cols = linear_sum_assignment(dist)
+            taken = set(cols.tolist())
+            for r, c in zip(rows, cols, strict=True):
+                xy[:, others[r]] = route(scenario, uav_start[others[r]], users[c][None], 0, t_len)
+            for u in set(others) - {others[r] for r in rows}:  # more UAVs than GUs: stay
+                xy[:, u] = uav_start[u]
+        left = [m for m in range(len(users)) if m not in taken] or list(range(len(users)))
+        tour = users[left][visit_order(uav_start[roamer], users[left])]
+        xy[:, roamer] = route(scenario, uav_start[roamer], tour, dwell, t_len)
+        out.append(xy)
+    return out

@@ -19,7 +19,7 @@ import torch
 
 from env import Metrics, Plan, Scenario, evaluate_plan
 from policies.reference import cluster_users
-from solvers.association import candidate_trajectories, matching
+from solvers.association import candidate_trajectories, matching, roaming_trajectories
 from solvers.convex import BlockStats
 from solvers.links import LinkPlan, link_rates, project_feasible
 from solvers.power import power_step, true_objective
@@ -95,11 +95,13 @@ def restart_plans(
     users: np.ndarray,
     owner: np.ndarray,
 ) -> list[LinkPlan]:
-    """`settings.restarts` diverse starts: BCD's candidate initial trajectories `initial`,
-    then cycles over random partitions of the GUs among the UAVs (seeded by the layout seed)."""
+    """`settings.restarts` diverse starts: one roaming UAV per start while the others hover
+    over a GU each (`roaming_trajectories`), then BCD's candidate initial trajectories
+    `initial`, then cycles over random partitions of the GUs among the UAVs (seeded by the
+    layout seed)."""
     starts: list[LinkPlan] = []
     rng = np.random.default_rng(scenario.seed)
-    candidates = list(initial.values())
+    candidates = [*roaming_trajectories(scenario, uav_start, users), *initial.values()]
     while len(starts) < settings.restarts:
         if candidates:
             xy = candidates.pop(0)

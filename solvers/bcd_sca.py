@@ -67,10 +67,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="seconds after which no new round starts; the best plan so far is kept",
     )
     parser.add_argument(
-        "--restarts", type=int, default=0, help="extra starts refined beside BCD's best plan"
+        "--restarts",
+        type=int,
+        default=SolverSettings.restarts,
+        help="extra starts refined beside BCD's best plan (roaming UAV first)",
     )
     parser.add_argument(
-        "--workers", type=int, default=1, help="processes refining the starts at once"
+        "--workers",
+        type=int,
+        default=SolverSettings.workers,
+        help="processes refining the starts at once",
     )
     parser.add_argument(
         "--scheme",

@@ -129,8 +129,8 @@ def gradient_block(
     uav_start: np.ndarray,
     users: np.ndarray,
     rules: SchemeRules,
-    iterations: int = 150,
-    lr_m: float = 1.0,
+    iterations: int = 300,
+    lr_m: float = 0.5,
     lr_power: float = 0.02,
 ) -> LinkPlan:
     """Adam on the steps (and the powers where the scheme frees them) for Gamma_f with the

@@ -27,12 +27,13 @@ class SolverSettings:
     scheme: str = "tapc"
     # Seconds after which no new round starts (the best plan so far is returned); None = none.
     time_limit: float | None = None
-    # Extra starts refined beside BCD's best plan: BCD's candidate initial trajectories, then
-    # random partitions of the GUs among the UAVs; the best refined plan wins. 0 by default:
-    # on seeds 0 and 8 of the paper scenario they gained at most 1.3 Gbit (docs/results.md).
-    restarts: int = 0
+    # Extra starts refined beside BCD's best plan: one roaming UAV per start while the others
+    # hover over a GU each, then BCD's candidate initial trajectories, then random partitions
+    # of the GUs among the UAVs; the best refined plan wins. The four roaming starts lifted
+    # seeds 0-9 of the paper scenario from 261.9 to 266.8 Gbit (docs/results.md).
+    restarts: int = 4
     # Processes refining the starts at once (1 = in this process).
-    workers: int = 1
+    workers: int = 2
 
     def __post_init__(self) -> None:
         if self.association not in ASSOCIATIONS:

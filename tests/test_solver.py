@@ -12,7 +12,12 @@ from hypothesis import strategies as st
 from env import UplinkEnv, evaluate_plan, load_plan, load_scenario, physics
 from policies.reference import cluster_users, hover_at_centres_plan, hover_at_start_plan
 from solvers import convex
-from solvers.association import ASSOCIATIONS, candidate_trajectories, matching
+from solvers.association import (
+    ASSOCIATIONS,
+    candidate_trajectories,
+    matching,
+    roaming_trajectories,
+)
 from solvers.bcd import solve_scenario, surrogate_value
 from solvers.bound import upper_bound_gbit
 from solvers.convex import BlockStats
@@ -330,6 +335,25 @@ def test_the_bound_is_above_the_best_plan_of_a_fine_grid_with_interference():
     assert best <= bound.gbit < free
 
 
+@pytest.mark.parametrize("num_uavs, num_users", [(1, 3), (2, 3), (4, 5), (5, 3)])
+def test_roaming_starts_fly_within_the_limits_and_hover_the_others_over_a_gu(
+    tiny, num_uavs, num_users
+):
+    sc = tiny.replace(num_uavs=num_uavs, num_users=num_users)
+    start, users = sc.layout()
+    starts = roaming_trajectories(sc, start, users)
+    assert len(starts) == num_uavs
+    for roamer, xy in enumerate(starts):
+        steps = np.diff(np.concatenate([start[None], xy]), axis=0)
+        assert xy.shape == (sc.horizon, num_uavs, 2)
+        assert np.linalg.norm(steps, axis=-1).max() <= sc.step_length
+        assert (xy >= 0).all() and (xy <= sc.area).all()
+        # Every other UAV ends over a distinct GU (or where it started, if GUs ran out).
+        ends = [xy[-1, u] for u in range(num_uavs) if u != roamer]
+        over = [np.linalg.norm(users - end, axis=-1).min() < 1e-6 for end in ends]
+        assert sum(over) == min(num_uavs - 1, num_users)
+
+
 def test_the_fdma_bound_is_reached_where_hovering_over_each_gu_is_optimal(tiny):
     """FDMA-TAC has no interference, so its bound (each UAV's own band B/U, the matching of
     the best rates within reach) is exact in one slot where two UAVs can reach a GU each:
@@ -407,7 +431,7 @@ def test_a_time_limit_returns_the_best_plan_so_far_or_one_line_when_too_short(
 
 
 def test_restarts_in_a_process_pool_never_do_worse_than_one_start(tiny):
-    one = solve_scenario(tiny, SolverSettings(refine_rounds=2))
+    one = solve_scenario(tiny, SolverSettings(refine_rounds=2, restarts=0, workers=1))
     several = solve_scenario(tiny, SolverSettings(refine_rounds=2, restarts=3, workers=2))
     assert several.metrics.violations == []
     assert several.metrics.fairness_weighted_gbit >= one.metrics.fairness_weighted_gbit
