@@ -128,8 +128,8 @@ def roaming_trajectories(
     """One start [T,U,2] per UAV u: u roams a tour of the GUs the others leave, the others fly
     to one GU each (the assignment nearest their starts) and hover over it. Plans of this
     shape, one UAV time-sharing the GUs that no UAV hovers over, are what BCD's clustered
-    starts miss (they were found by an independent optimizer, issue #13). With no GU left
-    the roamer tours them all."""
+    starts miss (an independent optimizer found them). With no GU left the roamer tours them
+    all."""
     t_len, u_len = scenario.horizon, len(uav_start)
     out = []
     for roamer in range(u_len):
