@@ -51,6 +51,20 @@ def run_cli(main: Callable[[Sequence[str] | None], int], argv: Sequence[str] | N
         return 130
 
 
+def training_budget(
+    minutes: float | None, episodes: int | None, default_minutes: float
+) -> tuple[float | None, int | None]:
+    """The (--budget-minutes, --budget-episodes) pair of a command that trains, checked:
+    minutes by default, each one > 0 (`experiments.curves`, `experiments.sweep`)."""
+    if minutes is None and episodes is None:
+        minutes = default_minutes
+    if minutes is not None and not minutes > 0:
+        raise ValueError(f"--budget-minutes: must be > 0, got {minutes}")
+    if episodes is not None and episodes < 1:
+        raise ValueError(f"--budget-episodes: must be >= 1, got {episodes}")
+    return minutes, episodes
+
+
 def parse_seeds(text: str) -> list[int]:
     """'0-9' -> [0..9], '1,4,7' -> [1,4,7], '3' -> [3]."""
     seeds: list[int] = []

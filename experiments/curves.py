@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cli import ArgumentParser, run_cli
+from cli import ArgumentParser, run_cli, training_budget
 
 FIGURES = {
     "3a": [
@@ -141,12 +141,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         "--eval-every-episodes", type=int, default=400, help="a validation point every N episodes"
     )
     args = parser.parse_args(argv)
-    if args.budget_minutes is None and args.budget_episodes is None:
-        args.budget_minutes = 10.0
-    if args.budget_minutes is not None and not args.budget_minutes > 0:
-        raise ValueError(f"--budget-minutes: must be > 0, got {args.budget_minutes}")
-    if args.budget_episodes is not None and args.budget_episodes < 1:
-        raise ValueError(f"--budget-episodes: must be >= 1, got {args.budget_episodes}")
+    args.budget_minutes, args.budget_episodes = training_budget(
+        args.budget_minutes, args.budget_episodes, default_minutes=10.0
+    )
     if args.seeds < 1 or args.jobs < 1 or args.eval_every_episodes < 1:
         raise ValueError("--seeds, --jobs and --eval-every-episodes: must be >= 1")
     from env.scenario import load_scenario

@@ -28,7 +28,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from cli import ArgumentParser, run_cli
+from cli import ArgumentParser, run_cli, training_budget
 from experiments.sweep_grid import (
     FIGURES,
     METHODS,
@@ -275,12 +275,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     schemes = parse_list("--schemes", args.schemes, SCHEMES)
     methods = parse_list("--methods", args.methods, METHODS)
     values = parse_values(figure, args.values)
-    if args.budget_minutes is None and args.budget_episodes is None:
-        args.budget_minutes = 5.0
-    if args.budget_minutes is not None and not args.budget_minutes > 0:
-        raise ValueError(f"--budget-minutes: must be > 0, got {args.budget_minutes}")
-    if args.budget_episodes is not None and args.budget_episodes < 1:
-        raise ValueError(f"--budget-episodes: must be >= 1, got {args.budget_episodes}")
+    args.budget_minutes, args.budget_episodes = training_budget(
+        args.budget_minutes, args.budget_episodes, default_minutes=5.0
+    )
     for flag, value in (
         ("--seeds", args.seeds),
         ("--train-seeds", args.train_seeds),

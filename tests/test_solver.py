@@ -122,18 +122,25 @@ def test_solver_plan_is_feasible_beats_hovering_and_stays_below_the_bound(tiny, 
     assert result.metrics.fairness_weighted_gbit >= result.initial_metrics.fairness_weighted_gbit
 
 
-def test_every_plan_stays_below_the_bound(tiny):
-    bound = upper_bound_gbit(tiny)
-    env = UplinkEnv(tiny.replace(horizon=tiny.horizon), num_envs=8)
-    start, users = tiny.layout()
+def random_plan_values(scenario, scheme: str, episodes: int = 8) -> list[float]:
+    """Gamma_f (Gbit) of `episodes` plans of uniformly random actions on the scenario's layout."""
+    env = UplinkEnv(scenario, num_envs=episodes, scheme=scheme)
+    start, users = scenario.layout()
     env.reset(seed=0, uav_start=start, user_xy=users)
     gen = torch.Generator().manual_seed(0)
-    for _ in range(tiny.horizon):
+    for _ in range(scenario.horizon):
         env.step(
-            torch.randint(4, (8, tiny.num_uavs), generator=gen),
-            torch.randint(env.layout.num_user_actions, (8, tiny.num_users), generator=gen),
+            torch.randint(4, (episodes, scenario.num_uavs), generator=gen),
+            torch.randint(
+                env.layout.num_user_actions, (episodes, scenario.num_users), generator=gen
+            ),
         )
-    values = [evaluate_plan(tiny, env.plan(b)).fairness_weighted_gbit for b in range(8)]
+    return [evaluate_plan(scenario, env.plan(b)).fairness_weighted_gbit for b in range(episodes)]
+
+
+def test_every_plan_stays_below_the_bound(tiny):
+    bound = upper_bound_gbit(tiny)
+    values = random_plan_values(tiny, "tapc")
     values.append(evaluate_plan(tiny, hover_at_centres_plan(tiny)).fairness_weighted_gbit)
     assert max(values) <= bound
 
@@ -382,16 +389,7 @@ def test_the_fdma_bound_is_reached_where_hovering_over_each_gu_is_optimal(tiny):
     assert bound.kind == "fdma" and best == pytest.approx(bound.gbit, rel=1e-12)  # exact
 
     bound = certified_bound(tiny, "fdma").gbit
-    env = UplinkEnv(tiny, num_envs=8, scheme="fdma_tac")
-    start, users = tiny.layout()
-    env.reset(seed=0, uav_start=start, user_xy=users)
-    gen = torch.Generator().manual_seed(0)
-    for _ in range(tiny.horizon):
-        env.step(
-            torch.randint(4, (8, tiny.num_uavs), generator=gen),
-            torch.randint(env.layout.num_user_actions, (8, tiny.num_users), generator=gen),
-        )
-    values = [evaluate_plan(tiny, env.plan(b)).fairness_weighted_gbit for b in range(8)]
+    values = random_plan_values(tiny, "fdma_tac")
     solved = solve_scenario(tiny, SolverSettings(scheme="fdma_tac", refine_rounds=2))
     assert max([*values, solved.metrics.fairness_weighted_gbit]) <= bound
 
