@@ -24,8 +24,8 @@ from solvers.bcd import solve_scenario
 from solvers.bound import certified_bound, interference_free_slot_bounds, upper_bound_gbit
 from solvers.settings import SolverSettings
 
-# The default before the roaming restarts (2026-12-14): BCD/SCA, then refinement of its best
-# plan alone, in one process.
+# The default without its roaming restarts: BCD/SCA, then the refinement of its best plan
+# alone, in one process; the difference to the default is what the restarts add.
 PREVIOUS = SolverSettings(restarts=0, workers=1)
 
 

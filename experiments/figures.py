@@ -180,7 +180,7 @@ def plot_curves(
 
 
 SCHEME_COLOURS = {"tapc": "C0", "tpc": "C1", "tc": "C2", "fdma_tac": "C3"}
-# The convention: MARL solid, the solver dashed, the rule dotted (hover: dash-dot).
+# MARL solid, the solver dashed, the rule dotted, hover dash-dot.
 METHOD_STYLES = {"marl": "-", "solver": "--", "rule": ":", "hover": "-."}
 METHOD_NAMES = {
     "marl": "HC-QMIX (MARL)",
@@ -204,25 +204,28 @@ def plot_sweep(rows: list[dict], xlabel: str, path: str | Path, title: str) -> P
     for ax, (metric, ylabel) in zip(axes, SWEEP_PANELS, strict=True):
         for scheme, colour in SCHEME_COLOURS.items():
             for method, style in METHOD_STYLES.items():
+                gap = metric == "gap_to_solver"
+                if gap and method == "solver":
+                    continue  # zero by definition
                 line = sorted(
-                    (r for r in rows if r["scheme"] == scheme and r["method"] == method),
+                    (
+                        r
+                        for r in rows
+                        if r["scheme"] == scheme
+                        and r["method"] == method
+                        and not (gap and r["gap_to_solver"] is None)
+                    ),
                     key=lambda r: r["value"],
                 )
-                if metric == "gap_to_solver":
-                    line = [r for r in line if r["gap_to_solver"] is not None]
-                    if method == "solver":
-                        continue
-                    if line:
-                        ax.plot(
-                            [r["value"] for r in line],
-                            [100 * r["gap_to_solver"] for r in line],
-                            style, color=colour, marker=".",
-                        )  # fmt: skip
+                if not line:
                     continue
-                if line:
+                x = [r["value"] for r in line]
+                if gap:
+                    y = [100 * r["gap_to_solver"] for r in line]
+                    ax.plot(x, y, style, color=colour, marker=".")
+                else:
                     ax.errorbar(
-                        [r["value"] for r in line],
-                        [r[f"{metric}_mean"] for r in line],
+                        x, [r[f"{metric}_mean"] for r in line],
                         yerr=[r[f"{metric}_std"] for r in line],
                         fmt=style, color=colour, marker=".", capsize=3, lw=1.4,
                     )  # fmt: skip

@@ -20,7 +20,6 @@ from __future__ import annotations
 import csv
 import io
 import json
-import os
 import statistics
 import sys
 import time
@@ -30,6 +29,7 @@ from typing import Any
 
 from cli import ArgumentParser, run_cli, training_budget
 from experiments.sweep_grid import (
+    BACKENDS,
     FIGURES,
     METHODS,
     SCHEMES,
@@ -68,9 +68,10 @@ def summarize(results: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
             row[f"{metric}_std"] = statistics.pstdev(values)
         # Plans with a violation (e.g. a MARL collision) are scored all the same, and counted.
         row["infeasible"] = sum(x["violations"] > 0 for x in layouts)
-        bounds = [t["bound_gbit"] for t in tasks if t.get("bound_gbit") is not None]
+        bounded = [t for t in tasks if t.get("bound_gbit") is not None]
+        bounds = [t["bound_gbit"] for t in bounded]
         row["bound_gbit_mean"] = statistics.mean(bounds) if bounds else None
-        row["bound_kind"] = ",".join(sorted({t["bound_kind"] for t in tasks if bounds})) or None
+        row["bound_kind"] = ",".join(sorted({t["bound_kind"] for t in bounded})) or None
         row["certified_gap"] = (
             1.0 - row["fairness_weighted_gbit_mean"] / row["bound_gbit_mean"] if bounds else None
         )
@@ -111,12 +112,6 @@ def format_table(figure: Figure, rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def _write_atomic(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
 def _csv(rows: list[dict]) -> str:
     buffer = io.StringIO()
     columns = list(dict.fromkeys(key for row in rows for key in row))  # MARL rows have more
@@ -131,6 +126,7 @@ def write_outputs(
 ) -> dict[str, Path]:
     """summary.csv, layouts.csv, summary.json and figN.png in `out` (each written whole)."""
     from experiments import figures
+    from experiments.sweep_tasks import write_atomic
 
     files = {"summary_csv": out / "summary.csv", "layouts_csv": out / "layouts.csv"}
     per_layout = [
@@ -151,11 +147,11 @@ def write_outputs(
     ]
     failures = {k: r["error"] for k, r in results.items() if r["status"] != "ok"}
     if rows:
-        _write_atomic(files["summary_csv"], _csv(rows))
-        _write_atomic(files["layouts_csv"], _csv(per_layout))
+        write_atomic(files["summary_csv"], _csv(rows))
+        write_atomic(files["layouts_csv"], _csv(per_layout))
     files["json"] = out / "summary.json"
     summary = {**manifest, "parameter": figure.parameter, "rows": rows, "failures": failures}
-    _write_atomic(files["json"], json.dumps(summary, indent=1))
+    write_atomic(files["json"], json.dumps(summary, indent=1))
     if rows:
         files["figure"] = figures.plot_sweep(
             rows, figure.xlabel, out / f"fig{figure.number}.png", sweep_title(figure, manifest)
@@ -253,7 +249,7 @@ def build_parser() -> ArgumentParser:
         "--budget-minutes", type=float, default=None, help="MARL training minutes (default 5)"
     )
     budget.add_argument("--budget-episodes", type=int, default=None, help="MARL training episodes")
-    parser.add_argument("--backend", choices=("local", "ray"), default="local")
+    parser.add_argument("--backend", choices=BACKENDS, default="local")
     parser.add_argument(
         "--address",
         default=None,
@@ -290,7 +286,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     from env.scenario import load_scenario, to_dict
     from experiments.sweep_backends import check_address
-    from experiments.sweep_tasks import SweepContext, load_results, write_result
+    from experiments.sweep_tasks import SweepContext, load_results, write_atomic, write_result
 
     base = load_scenario(args.scenario)
     for value in values:  # a point the model refuses is one line now, before any task
@@ -307,7 +303,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     manifest = {"figure": figure.number, "scenario": context.scenario, "budget": context.budget()}
     check_manifest(out, manifest)
     out.mkdir(parents=True, exist_ok=True)
-    _write_atomic(out / MANIFEST, json.dumps(manifest, indent=1))
+    write_atomic(out / MANIFEST, json.dumps(manifest, indent=1))
 
     tasks = build_tasks(figure, values, schemes, methods, args.seeds, args.train_seeds)
     stored = load_results(out)

@@ -22,7 +22,6 @@ from experiments.sweep_grid import Task
 from experiments.sweep_tasks import SweepContext, failed_result, run_task
 
 ATTEMPTS = 2  # a failed task is retried once
-BACKENDS = ("local", "ray")
 Done = Callable[[dict], None]
 
 

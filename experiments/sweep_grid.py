@@ -14,6 +14,7 @@ from typing import Any
 
 SCHEMES = ("tapc", "tpc", "tc", "fdma_tac")
 METHODS = ("solver", "hover", "rule", "marl")
+BACKENDS = ("local", "ray")
 
 
 @dataclasses.dataclass(frozen=True)

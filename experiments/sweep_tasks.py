@@ -60,13 +60,14 @@ def _layout_row(seed: int, metrics) -> dict[str, Any]:
 def _solver(task: Task, scenario) -> dict[str, Any]:
     from solvers.bcd import solve_scenario
     from solvers.bound import certified_bound
+    from solvers.schemes import rules_of
     from solvers.settings import SolverSettings
 
     sc = scenario.replace(seed=task.seed)
     # The solver's defaults, its restarts refined in this process: a task has one CPU.
     settings = SolverSettings(scheme=task.scheme, workers=1)
     result = solve_scenario(sc, settings)
-    bound = certified_bound(sc, "fdma" if task.scheme == "fdma_tac" else "shared")
+    bound = certified_bound(sc, rules_of(task.scheme).spectrum)
     return {
         "layouts": [_layout_row(task.seed, result.metrics)],
         "solver_settings": dataclasses.asdict(settings),
@@ -80,13 +81,12 @@ def _solver(task: Task, scenario) -> dict[str, Any]:
 def _hover(task: Task, scenario) -> dict[str, Any]:
     from env import evaluate_plan
     from policies.reference import hover_at_centres_plan
+    from solvers.schemes import rules_of
 
     sc = scenario.replace(seed=task.seed)
     # Nearest (= largest-gain) association at Pmax obeys every scheme's rules; FDMA-TAC only
     # changes the spectrum.
-    plan = hover_at_centres_plan(sc)
-    if task.scheme == "fdma_tac":
-        plan = dataclasses.replace(plan, spectrum="fdma")
+    plan = dataclasses.replace(hover_at_centres_plan(sc), spectrum=rules_of(task.scheme).spectrum)
     return {"layouts": [_layout_row(task.seed, evaluate_plan(sc, plan))]}
 
 
@@ -179,20 +179,21 @@ def mean_of(result: dict[str, Any], metric: str) -> float:
 
 
 # ------------------------------------------------------------------------ the results folder
-def result_path(out: str | Path, task: Task) -> Path:
-    return Path(out) / TASKS_DIR / f"{task.key}.json"
-
-
-def write_result(out: str | Path, result: dict[str, Any]) -> Path:
-    """Store one result atomically: whole or not at all, whatever kills the process."""
-    path = Path(out) / TASKS_DIR / f"{result['key']}.json"
-    path.parent.mkdir(parents=True, exist_ok=True)
+def write_atomic(path: Path, text: str) -> None:
+    """Write `text` whole or not at all, whatever kills the process."""
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     with open(tmp, "w") as f:
-        json.dump(result, f, indent=1)
+        f.write(text)
         f.flush()
         os.fsync(f.fileno())
     os.replace(tmp, path)
+
+
+def write_result(out: str | Path, result: dict[str, Any]) -> Path:
+    """Store one result under OUT/tasks/, atomically."""
+    path = Path(out) / TASKS_DIR / f"{result['key']}.json"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_atomic(path, json.dumps(result, indent=1))
     return path
 
 

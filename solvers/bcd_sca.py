@@ -105,6 +105,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from env import load_scenario
     from solvers.bcd import RoundLog, solve_scenario
     from solvers.bound import certified_bound
+    from solvers.schemes import rules_of
 
     scenario = load_scenario(args.scenario)
     if args.seed is not None:
@@ -132,7 +133,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     report = {"metrics": result.metrics.to_dict(), "solver": result.stats()}
     report["settings"] = dataclasses.asdict(settings)
     if args.bound:
-        bound = certified_bound(scenario, "fdma" if args.scheme == "fdma_tac" else "shared")
+        bound = certified_bound(scenario, rules_of(args.scheme).spectrum)
         report["upper_bound_gbit"] = bound.gbit
         report["upper_bound_kind"] = bound.kind
         report["certified_gap"] = 1.0 - result.metrics.fairness_weighted_gbit / bound.gbit
