@@ -1,7 +1,10 @@
 """Training throughput: slots collected per second, updates per second and seconds per
-batch-32 update, for K = 1 and K = 32 parallel episodes. Prints one JSON object.
+batch-32 update, for K = 1 and K = 32 parallel episodes, and, side by side in the same run,
+updates on whole episodes (the paper's) against windows with burn-in (`--chunk-slots`,
+`--burn-in-slots`: truncated backpropagation through time). Prints one JSON object.
 
     python benchmarks/train_throughput.py [--scenario scenarios/paper.yaml] [--hidden 128]
+        [--chunk-slots 30] [--burn-in-slots 10]
 """
 
 from __future__ import annotations
@@ -16,7 +19,7 @@ from marl.config import TrainConfig
 from marl.trainer import Trainer
 
 
-def measure(scenario: str, num_envs: int, hidden: int, updates: int) -> dict:
+def trainer_for(scenario: str, num_envs: int, hidden: int, **learner) -> Trainer:
     cfg = TrainConfig.flat(
         scenario=scenario,
         num_envs=num_envs,
@@ -24,25 +27,38 @@ def measure(scenario: str, num_envs: int, hidden: int, updates: int) -> dict:
         episodes=1,
         buffer_episodes=64,
         run_dir="/tmp/train_throughput",
+        **learner,
     )
-    trainer = Trainer(cfg)
+    return Trainer(cfg)
+
+
+def collection(scenario: str, num_envs: int, hidden: int) -> float:
+    """Slots collected per second by epsilon-greedy acting on K parallel episodes."""
+    trainer = trainer_for(scenario, num_envs, hidden)
+    trainer.collect()  # warm-up
     start = time.perf_counter()
-    collections = 0
-    batch = cfg.learner.batch_episodes
-    while trainer.buffer.size < batch or collections < 2:
+    for _ in range(2):
         trainer.collect()
-        collections += 1
-    collect_s = time.perf_counter() - start
-    slots = collections * num_envs * trainer.scenario.horizon
-    trainer.learner.train_step(trainer.buffer.sample(batch, trainer.generator))
+    return 2 * num_envs * trainer.scenario.horizon / (time.perf_counter() - start)
+
+
+def updates(scenario: str, hidden: int, count: int, **learner) -> dict:
+    """Seconds per batch-32 update, and the slots in the loss per second."""
+    trainer = trainer_for(scenario, 32, hidden, **learner)
+    trainer.collect()
+    trainer.learner.train_step(trainer.sample())  # warm-up
     start = time.perf_counter()
-    for _ in range(updates):
-        trainer.learner.train_step(trainer.buffer.sample(batch, trainer.generator))
-    update_s = (time.perf_counter() - start) / updates
+    trained = 0.0
+    for _ in range(count):
+        batch = trainer.sample()
+        trained += float(batch.trained.sum())
+        trainer.learner.train_step(batch)
+    seconds = (time.perf_counter() - start) / count
     return {
-        "slots_collected_per_s": round(slots / collect_s),
-        "seconds_per_update_batch32": round(update_s, 4),
-        "updates_per_s": round(1 / update_s, 2),
+        "seconds_per_update_batch32": round(seconds, 4),
+        "updates_per_s": round(1 / seconds, 2),
+        "loss_slots_per_update": round(trained / count),
+        "loss_slots_per_s": round(trained / count / seconds),
     }
 
 
@@ -50,11 +66,24 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenario", default="scenarios/paper.yaml")
     parser.add_argument("--hidden", type=int, default=128)
-    parser.add_argument("--updates", type=int, default=5)
+    parser.add_argument("--updates", type=int, default=10)
+    parser.add_argument("--chunk-slots", type=int, default=30)
+    parser.add_argument("--burn-in-slots", type=int, default=10)
     args = parser.parse_args()
-    result = {"threads": torch.get_num_threads(), "hidden": args.hidden}
+    result: dict = {"threads": torch.get_num_threads(), "hidden": args.hidden}
     for k in (1, 32):
-        result[f"K={k}"] = measure(args.scenario, k, args.hidden, args.updates)
+        result[f"collected_slots_per_s_K={k}"] = round(collection(args.scenario, k, args.hidden))
+    whole = updates(args.scenario, args.hidden, args.updates)
+    windows = updates(
+        args.scenario,
+        args.hidden,
+        args.updates,
+        chunk_slots=args.chunk_slots,
+        burn_in_slots=args.burn_in_slots,
+    )
+    result["whole_episodes"] = whole
+    result[f"windows_{args.chunk_slots}+{args.burn_in_slots}"] = windows
+    result["updates_per_s_ratio"] = round(windows["updates_per_s"] / whole["updates_per_s"], 2)
     print(json.dumps(result, indent=2))
 
 

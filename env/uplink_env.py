@@ -51,7 +51,7 @@ class UplinkEnv:
     `seed + b` of stream `split` for episode b (or the seeds given), the scenario's explicit
     positions where it gives them; pass `uav_start`/`user_xy` to `reset` to fix layouts.
     Observations are exactly docs/model.md's (`obs_layout` names their segments); whatever an agent
-    adds to them (its id, its last move, a rule's advice) is built on the agent's side
+    adds to them (its id, its last move, its memory) is built on the agent's side
     (`marl.inputs`). `compile=True` runs each slot through `torch.compile` (same numbers,
     faster at large B).
     """

@@ -2,7 +2,9 @@
 
 Episodes are stored whole (Section 5.3.1): observations and state for T+1 steps (the last is
 the state after slot T), actions and rewards for T slots, and `filled` [B, T] marking the
-slots that hold data, so that padded slots never enter the loss.
+slots that hold data, so that padded slots never enter the loss. Updates take either whole
+episodes (`sample`) or windows of them (`sample_windows`: truncated backpropagation through
+time, each window led by burn-in slots that only rebuild the GRU state, as in R2D2).
 """
 
 from __future__ import annotations
@@ -22,17 +24,32 @@ class EpisodeBatch:
     state: torch.Tensor  # [B, T+1, S]
     reward: torch.Tensor  # [B, T]
     filled: torch.Tensor  # [B, T] float (1 = real slot)
+    loss_mask: torch.Tensor | None = None
+    """[B, T] float: the slots the TD loss is taken on (None = every filled slot); a window's
+    burn-in slots are filled but not in the loss"""
+    truncated: torch.Tensor | None = None
+    """[B] bool: the batch's last slot is not its episode's last (its target bootstraps from
+    the step after it; None = whole episodes)"""
+
+    @property
+    def trained(self) -> torch.Tensor:
+        return self.filled if self.loss_mask is None else self.loss_mask
 
     def to(self, device: torch.device | str) -> EpisodeBatch:
         move = {
             k: {t: v.to(device) for t, v in getattr(self, k).items()}
             for k in ("obs", "avail", "actions")
         }
+        optional = {
+            k: None if getattr(self, k) is None else getattr(self, k).to(device)
+            for k in ("loss_mask", "truncated")
+        }
         return EpisodeBatch(
             **move,
             state=self.state.to(device),
             reward=self.reward.to(device),
             filled=self.filled.to(device),
+            **optional,
         )
 
 
@@ -90,4 +107,41 @@ class EpisodeBuffer:
             state=self.state[idx],
             reward=self.reward[idx],
             filled=self.filled[idx],
+        )
+
+    def sample_windows(
+        self,
+        batch_size: int,
+        slots: int,
+        burn_in: int,
+        generator: torch.Generator | None = None,
+    ) -> EpisodeBatch:
+        """Windows of `slots` trained slots from uniformly sampled episodes, each after up to
+        `burn_in` slots of the same episode that rebuild the GRU state from zero and stay out
+        of the loss. The trained part starts uniformly in [0, T - slots]; one that starts
+        earlier than `burn_in` has the episode's own start before it (the true initial state)."""
+        horizon = self.horizon
+        if slots + burn_in > horizon:
+            raise ValueError(
+                f"--chunk-slots + --burn-in-slots: {slots} + {burn_in} exceeds the horizon "
+                f"{horizon}"
+            )
+        if self.size < batch_size:
+            raise ValueError(f"buffer holds {self.size} episodes, fewer than batch {batch_size}")
+        width = slots + burn_in
+        idx = torch.randperm(self.size, generator=generator)[:batch_size]
+        start = torch.randint(0, horizon - slots + 1, (batch_size,), generator=generator)
+        first = (start - burn_in).clamp(min=0)  # the window's first slot
+        steps = first[:, None] + torch.arange(width + 1)  # [B, W+1] (the last: the next step)
+        rows = idx[:, None]
+        trained = (steps[:, :-1] >= start[:, None]) & (steps[:, :-1] < (start + slots)[:, None])
+        return EpisodeBatch(
+            obs={k: v[rows, steps] for k, v in self.obs.items()},
+            avail={k: v[rows, steps] for k, v in self.avail.items()},
+            actions={k: v[rows, steps[:, :-1]] for k, v in self.actions.items()},
+            state=self.state[rows, steps],
+            reward=self.reward[rows, steps[:, :-1]],
+            filled=self.filled[rows, steps[:, :-1]],
+            loss_mask=self.filled[rows, steps[:, :-1]] * trained,
+            truncated=first + width < horizon,
         )

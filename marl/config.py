@@ -17,6 +17,8 @@ SCHEMES = ("tapc", "tpc", "tc", "fdma_tac")
 # How agent inputs scale relative positions: by the area (the observation's own) or by the
 # sensing range.
 RELATIVE_SCALES = ("area", "sense")
+# The local Q-network: the paper's FC -> GRU -> FC, or an entity encoder before the GRU.
+AGENTS = ("fc", "entity")
 
 
 def _flag(name: str, group: str = "") -> str:
@@ -83,6 +85,9 @@ class LearnerConfig:
     # The paper's Section 6.1.
     hidden: int = 128
     """FC embedding and GRU hidden size of the local Q-networks (MADDPG: actors and critic)"""
+    agent: str = "fc"
+    """local network: fc (the paper's FC -> GRU -> FC) or entity (other UAVs, GUs and
+    remembered GUs as tokens pooled by attention, then the GRU and FC head)"""
     lr: float = 5e-4
     """Adam learning rate"""
     gamma: float = 0.99
@@ -115,9 +120,19 @@ class LearnerConfig:
     value-decomposition family)"""
     updates_per_collection: int = 1
     """gradient updates after each collection of num_envs episodes"""
+    chunk_slots: int = 0
+    """0 = each update takes whole episodes; > 0 = windows of this many slots (truncated
+    backpropagation through time, value-decomposition family)"""
+    burn_in_slots: int = 0
+    """slots before each window that only rebuild the GRU state (with --chunk-slots)"""
+    target_tau: float = 0.0
+    """0 = copy the online networks to the targets every --target-update-episodes; > 0 =
+    Polyak-average them by this much after every update (value-decomposition family)"""
 
     def validate(self, algo: str) -> None:
         _at_least_one(self, ("hidden", "buffer_episodes", "batch_episodes"))
+        if self.agent not in AGENTS:
+            raise ValueError(f"--agent: unknown value {self.agent!r}; allowed: {', '.join(AGENTS)}")
         _at_least_one(self, ("updates_per_collection", "mixer_embed", "hypernet_embed"))
         if self.batch_episodes > self.buffer_episodes:
             raise ValueError("--batch-episodes: must not exceed --buffer-episodes")
@@ -129,8 +144,22 @@ class LearnerConfig:
             raise ValueError("--epsilon-start and --epsilon-end: must be in [0, 1]")
         if not self.lr > 0 or not self.grad_clip > 0:
             raise ValueError("--lr and --grad-clip: must be > 0")
+        if self.chunk_slots < 0 or self.burn_in_slots < 0:
+            raise ValueError("--chunk-slots and --burn-in-slots: must be >= 0")
+        if self.burn_in_slots and not self.chunk_slots:
+            raise ValueError("--burn-in-slots: needs --chunk-slots > 0")
+        if not 0.0 <= self.target_tau <= 1.0:
+            raise ValueError(f"--target-tau: must be in [0, 1], got {self.target_tau}")
         ignored = {
-            "maddpg": ("mixer_embed", "hypernet_embed", "double_q", "target_update_episodes"),
+            "maddpg": (
+                "mixer_embed",
+                "hypernet_embed",
+                "double_q",
+                "target_update_episodes",
+                "chunk_slots",
+                "burn_in_slots",
+                "target_tau",
+            ),
             "vdn": ("mixer_embed", "hypernet_embed"),
             "idqn": ("mixer_embed", "hypernet_embed"),
         }.get(algo, ())
@@ -154,9 +183,10 @@ class InputConfig:
     last_action: bool = False
     """append a UAV's last move, one-hot, as PyMARL's agents see by default (a GU's
     observation holds its last association and power already)"""
-    rule_advice: bool = False
-    """append, one-hot, the action the local rule (policies.local_rule) takes on the agent's
-    own observations and a UAV's memory of them: residual learning on a hand-written rule"""
+    memory: bool = False
+    """append each UAV's memory of the GUs it has seen (per GU: seen once, last-seen position
+    relative to its own now, slots since / T, average at that sight): what it saw before and
+    now cannot see, held on board like its GRU state"""
     relative_scale: str = "area"
     """divide relative positions by the area (the observation's own scale) or by the sense
     range (in [-1, 1])"""
@@ -170,6 +200,11 @@ class InputConfig:
 
 
 GROUPS = {"run": RunConfig, "learner": LearnerConfig, "inputs": InputConfig}
+# Settings that were removed, with the value that behaves as without them: a config that
+# holds that value still loads (e.g. a checkpoint written before), any other is an error.
+# The local rule's advice as an input was removed because the advised policy scored the rule
+# within noise (docs/results.md, "Learned HC-QMIX").
+REMOVED = {("inputs", "rule_advice"): False}
 
 
 @dataclasses.dataclass
@@ -199,6 +234,13 @@ class TrainConfig:
             if group not in GROUPS:
                 raise ValueError(f"config: unknown group {group!r}; groups: {', '.join(GROUPS)}")
             known = {f.name for f in dataclasses.fields(GROUPS[group])}
+            values = dict(values)
+            for (g, name), neutral in REMOVED.items():
+                if g == group and name in values:
+                    if values.pop(name) != neutral:
+                        raise ValueError(
+                            f"config: {_flag(name, group)} was removed; this config uses it"
+                        )
             unknown = sorted(set(values) - known)
             if unknown:
                 raise ValueError(f"config: unknown {group} settings {unknown}")

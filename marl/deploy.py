@@ -1,34 +1,87 @@
 """A deployed agent: one local Q-network's decision in plain numpy, without PyTorch.
 
-On board a UAV or a GU only eq. (27) runs: FC -> GRU step -> FC -> argmax on the agent's
-own observation and hidden state. PyTorch's per-call overhead dominates at batch 1, so the
-latency the comparison reports is measured on both this executor and on torch; both compute
-the same Q-values (tested). An agent advised by the local rule runs `policies.local_rule`
-on board beside it (numpy already).
+On board a UAV or a GU only eq. (27) runs: FC (or the entity encoder) -> GRU step -> FC ->
+argmax on the agent's own observation and hidden state. PyTorch's per-call overhead dominates
+at batch 1, so the latency the comparison reports is measured on both this executor and on
+torch; both compute the same Q-values (tested).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from marl.networks import AgentQNetwork
+from marl.networks import AgentQNetwork, EntityQNetwork
 
 
 def _sigmoid(x: np.ndarray) -> np.ndarray:
     return 1.0 / (1.0 + np.exp(-x))
 
 
+def _arr(t) -> np.ndarray:
+    return t.detach().cpu().numpy().astype(np.float32)
+
+
+class NumpyLinear:
+    def __init__(self, layer) -> None:
+        self.w, self.b = _arr(layer.weight).T.copy(), _arr(layer.bias)
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        return x @ self.w + self.b
+
+
+class NumpyEntityEncoder:
+    """`marl.networks.EntityEncoder` for one input vector [D] -> [hidden], in numpy."""
+
+    def __init__(self, encoder) -> None:
+        self.names, self.pooling = encoder.names, encoder.pooling
+        self.heads, self.embed = encoder.heads, encoder.embed
+        self.index = {n: getattr(encoder, f"index_{n}").numpy() for n in self.names}
+        self.own_index = encoder.own_index.numpy()
+        self.own = NumpyLinear(encoder.own[0])
+        self.tokens = {n: (NumpyLinear(m[0]), NumpyLinear(m[2])) for n, m in encoder.tokens.items()}
+        self.query = {n: NumpyLinear(m) for n, m in encoder.query.items()}
+        self.out = NumpyLinear(encoder.out)
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        own = np.maximum(self.own(x[self.own_index]), 0.0)
+        parts = [own]
+        for name in self.names:
+            raw = x[self.index[name]]  # [n, f]
+            distance = np.sqrt((raw[:, 1:3] ** 2).sum(-1, keepdims=True))
+            first, second = self.tokens[name]
+            token = second(np.maximum(first(np.concatenate([raw, distance], -1)), 0.0))
+            present = raw[:, 0] > 0
+            token = token * present[:, None]
+            if self.pooling[name] == "ordered":
+                parts.append(token.reshape(-1))
+                continue
+            if not present.any():
+                parts.append(np.zeros(2 * self.embed, np.float32))
+                continue
+            h, d = self.heads, self.embed // self.heads
+            q = self.query[name](own).reshape(h, d)
+            k = token[present].reshape(-1, h, d)
+            logits = (k * q).sum(-1) / np.float32(d**0.5)  # [n, h]
+            weights = np.exp(logits - logits.max(0))
+            weights /= weights.sum(0)
+            parts.append((weights[..., None] * k).sum(0).reshape(-1))
+            parts.append(token[present].max(0))
+        return np.maximum(self.out(np.concatenate(parts)), 0.0)
+
+
 class NumpyAgent:
-    """The weights of an `AgentQNetwork`, evaluated with numpy (float32) one step at a time."""
+    """The weights of an `AgentQNetwork` (or `EntityQNetwork`), evaluated with numpy (float32)
+    one step at a time."""
 
     def __init__(self, net: AgentQNetwork) -> None:
-        def arr(t):
-            return t.detach().cpu().numpy().astype(np.float32)
-
-        self.w_in, self.b_in = arr(net.fc_in.weight).T.copy(), arr(net.fc_in.bias)
-        self.w_ih, self.b_ih = arr(net.gru.weight_ih_l0).T.copy(), arr(net.gru.bias_ih_l0)
-        self.w_hh, self.b_hh = arr(net.gru.weight_hh_l0).T.copy(), arr(net.gru.bias_hh_l0)
-        self.w_out, self.b_out = arr(net.fc_out.weight).T.copy(), arr(net.fc_out.bias)
+        if isinstance(net, EntityQNetwork):
+            self.encode = NumpyEntityEncoder(net.encoder)
+        else:
+            fc_in = NumpyLinear(net.fc_in)
+            self.encode = lambda x: np.maximum(fc_in(x), 0.0)
+        self.w_ih, self.b_ih = _arr(net.gru.weight_ih_l0).T.copy(), _arr(net.gru.bias_ih_l0)
+        self.w_hh, self.b_hh = _arr(net.gru.weight_hh_l0).T.copy(), _arr(net.gru.bias_hh_l0)
+        self.fc_out = NumpyLinear(net.fc_out)
         self.hidden = net.hidden
 
     def initial_state(self) -> np.ndarray:
@@ -36,7 +89,7 @@ class NumpyAgent:
 
     def step(self, obs: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(Q-values [A], new hidden [H]) for one observation [D] and hidden state [H]."""
-        x = np.maximum(obs @ self.w_in + self.b_in, 0.0)
+        x = self.encode(obs)
         gi = x @ self.w_ih + self.b_ih
         gh = h @ self.w_hh + self.b_hh
         size = self.hidden
@@ -44,7 +97,7 @@ class NumpyAgent:
         z = _sigmoid(gi[size : 2 * size] + gh[size : 2 * size])
         n = np.tanh(gi[2 * size :] + r * gh[2 * size :])
         h = (1.0 - z) * n + z * h
-        return h @ self.w_out + self.b_out, h
+        return self.fc_out(h), h
 
     def act(self, obs: np.ndarray, h: np.ndarray) -> tuple[int, np.ndarray]:
         """The greedy action of eq. (27) and the new hidden state."""

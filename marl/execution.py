@@ -11,7 +11,6 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
-import numpy as np
 import torch
 
 from env import Metrics, Plan, Scenario, UplinkEnv, evaluate_plan
@@ -45,7 +44,7 @@ def load_policy(path: str | Path) -> Policy:
         trained_on = from_dict(data["scenario"])
         env = UplinkEnv(trained_on, 1, config.run.scheme)
         inputs = AgentInputs(env, effective_inputs(config))
-        agents = build_agents(inputs, env.layout, config.learner.hidden)
+        agents = build_agents(inputs, env.layout, config.learner.hidden, config.learner.agent)
         agents.load_state_dict(data["agents"])
     agents.eval()
     team = Team(agents, inputs.inputs)
@@ -114,39 +113,23 @@ def _median_us(step, repeats: int) -> float:
 def decision_latency(policy: Policy, scenario: Scenario, repeats: int = 300) -> dict[str, float]:
     """Median microseconds of one agent's decision (batch 1, one CPU thread) and of a whole
     team's slot (every agent's decision, one after another), for the torch networks and for
-    the numpy executor a deployed agent would run (`marl.deploy`). A policy advised by the
-    local rule also runs the rule on board (numpy, in both): its time is included."""
+    the numpy executor a deployed agent would run (`marl.deploy`), on inputs already built."""
     env = policy.make_env(scenario, 1)
     out = env.reset(seed=0)
     inputs = AgentInputs(env, policy.team.inputs)
     obs, _ = inputs.observe(out)
-    rule = inputs.rule  # the advice's rule (None without advice)
-    raw = {"uav": out.uav_obs[0].numpy(), "user": out.user_obs[0].numpy()}
     agents = list(policy.team.agents.items())
     deployed = {kind: NumpyAgent(net) for kind, net in agents}
     obs = {kind: obs[kind][0] for kind, _ in agents}
     obs_np = {kind: obs[kind].numpy() for kind, _ in agents}
 
-    def advice(kind: str, i: int):
-        """The advice input's cost: the rule on the agent's own observation and memory."""
-        if rule is None:
-            return lambda: None
-        x = raw[kind][i]
-        if kind == "uav":
-            memory, last = rule.initial_memory(), np.array(-1)
-            return lambda: rule.uav_actions(x, last, memory)
-        return lambda: rule.user_actions(x)
-
     def torch_step(kind: str, i: int):
-        net, advise = policy.team.agents[kind], advice(kind, i)
-        return lambda: (
-            advise(),
-            net.step(obs[kind][i : i + 1], net.initial_state(1))[0].argmax(-1),
-        )
+        net = policy.team.agents[kind]
+        return lambda: net.step(obs[kind][i : i + 1], net.initial_state(1))[0].argmax(-1)
 
     def numpy_step(kind: str, i: int):
-        agent, advise = deployed[kind], advice(kind, i)
-        return lambda: (advise(), agent.act(obs_np[kind][i], agent.initial_state()))
+        agent = deployed[kind]
+        return lambda: agent.act(obs_np[kind][i], agent.initial_state())
 
     threads = torch.get_num_threads()
     torch.set_num_threads(1)

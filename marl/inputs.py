@@ -2,10 +2,12 @@
 
 The env returns exactly the model's observations (`env.ObsLayout`); as in PyMARL's
 `BasicMAC._build_inputs`, the agent side appends its extras (`InputConfig`), in this order:
-UAV: observation, agent id (U), t/T, last move (one-hot), the local rule's advice (one-hot);
-GU: observation, agent id (M), t/T, advice. The mixer's state gets t/T appended when `time`
-is on. Everything here is what an agent holds on board: its index, the clock, its last move,
-and for advice the rule's memory of its own past observations.
+UAV: observation, agent id (U), t/T, last move (one-hot), its memory of the GUs (per GU: seen
+once, last-seen relative x and y, slots since, average then); GU: observation, agent id (M),
+t/T. The mixer's state gets t/T appended when `time` is on. Everything here is what an agent
+holds on board: its index, the clock, its last move and what it saw before.
+`AgentInputs.layouts` names every segment of each input (`env.observations.VectorLayout`),
+so that networks reading entities (`marl.networks.EntityQNetwork`) take their slices from it.
 """
 
 from __future__ import annotations
@@ -17,9 +19,11 @@ import torch
 import torch.nn.functional as F
 
 from env import EnvStep, ObsLayout, Scenario, UplinkEnv
-from env.observations import RELATIVE_SEGMENTS
+from env.observations import RELATIVE_SEGMENTS, VectorLayout
 from marl.config import InputConfig, TrainConfig
-from policies.local_rule import LocalRule
+
+# The memory input's segments (`InputConfig.memory`), M values each.
+MEMORY_SEGMENTS = ("memory_known", "memory_dx", "memory_dy", "memory_age", "memory_average")
 
 
 def effective_inputs(config: TrainConfig) -> InputConfig:
@@ -36,22 +40,26 @@ class AgentInputs:
         self.scenario: Scenario = env.scenario
         self.layout: ObsLayout = env.obs_layout
         self.moves = env.layout.num_uav_actions
-        self.num_user_actions = env.layout.num_user_actions
         s, u, m = env.scenario, env.num_uavs, env.num_users
-        self.uav_dim = env.uav_obs_dim + (u if inputs.agent_id else 0) + int(inputs.time)
-        self.uav_dim += self.moves * (int(inputs.last_action) + int(inputs.rule_advice))
-        self.user_dim = env.user_obs_dim + (m if inputs.agent_id else 0) + int(inputs.time)
-        self.user_dim += self.num_user_actions if inputs.rule_advice else 0
+        ids, time = [("agent_id", u)] if inputs.agent_id else [], [("time", 1)] * inputs.time
+        uav_extras = ids + time + [("last_move", self.moves)] * inputs.last_action
+        uav_extras += [(name, m) for name in MEMORY_SEGMENTS] if inputs.memory else []
+        user_extras = ([("agent_id", m)] if inputs.agent_id else []) + time
+        self.layouts = {
+            "uav": VectorLayout(self.layout.uav.segments + tuple(uav_extras)),
+            "user": VectorLayout(self.layout.user.segments + tuple(user_extras)),
+        }
+        self.uav_dim = self.layouts["uav"].dim
+        self.user_dim = self.layouts["user"].dim
         self.state_dim = env.state_dim + int(inputs.time)
-        self.rule = LocalRule(s, env.scheme) if inputs.rule_advice else None
         self.relative = s.area / s.sense_range if inputs.relative_scale == "sense" else None
         self.reset(env.num_envs)
 
     def reset(self, batch: int) -> None:
-        """A new episode for `batch` envs: clock 0, no last move, empty rule memory."""
+        """A new episode for `batch` envs: clock 0, no last move, nothing seen."""
         self.t = 0
         self.last_move = np.full((batch, self.scenario.num_uavs), -1)
-        self.memory = self.rule.initial_memory(self.last_move.shape) if self.rule else None
+        self.seen = None  # the GU memory input, from the first observation on
 
     def played(self, uav_actions: torch.Tensor) -> None:
         """The moves the UAVs just made (their next input's last move)."""
@@ -59,7 +67,7 @@ class AgentInputs:
 
     def observe(self, out: EnvStep) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
         """(inputs [B, N, D] per agent type, the mixer's state [B, S]) for the env output of
-        slot `t` (0 = after reset); advances the clock and the rule's memory."""
+        slot `t` (0 = after reset); advances the clock and the memory."""
         inputs, s = self.inputs, self.scenario
         b, u = out.uav_obs.shape[:2]
         opts = {"device": out.uav_obs.device, "dtype": out.uav_obs.dtype}
@@ -78,20 +86,37 @@ class AgentInputs:
             moved = torch.from_numpy(self.last_move).to(opts["device"])
             one_hot = F.one_hot(moved.clamp(min=0), self.moves).to(opts["dtype"])
             uav.append(one_hot * (moved >= 0).unsqueeze(-1).to(opts["dtype"]))
-        if self.rule is not None:
-            advice, self.memory = self.rule.uav_actions(
-                out.uav_obs.cpu().numpy(), self.last_move, self.memory
-            )
-            uav.append(self._one_hot(advice, self.moves, opts))
-            if n_user:
-                advice = self.rule.user_actions(out.user_obs.cpu().numpy())
-                user.append(self._one_hot(advice, self.num_user_actions, opts))
+        if inputs.memory:
+            uav.append(self._remember(out.uav_obs))
         obs = {"uav": torch.cat(uav, -1)}
         if n_user:
             obs["user"] = torch.cat(user, -1)
         state = torch.cat([out.state, time], -1) if inputs.time else out.state
         self.t += 1
         return obs, state
+
+    def _remember(self, uav_obs: torch.Tensor) -> torch.Tensor:
+        """The memory input of slot t: each UAV's last sight of each GU, taken in now. Per GU:
+        seen at least once, where it was seen relative to where the UAV is now (scaled as the
+        observation's relative positions), slots since then / T, its average at that sight."""
+        lay, s = self.layout.uav, self.scenario
+        visible = uav_obs[..., lay["gu_visible"]] > 0  # [B, U, M]
+        own = uav_obs[..., lay["own_xy"]].unsqueeze(-2)  # [B, U, 1, 2] (area units)
+        rel = torch.stack([uav_obs[..., lay["gu_dx"]], uav_obs[..., lay["gu_dy"]]], -1)
+        average = uav_obs[..., lay["gu_average"]]
+        if self.seen is None:
+            zeros = torch.zeros_like(average)
+            self.seen = {"known": visible, "xy": own + rel, "at": zeros, "average": zeros}
+        seen = self.seen
+        seen["known"] = seen["known"] | visible
+        seen["xy"] = torch.where(visible.unsqueeze(-1), own + rel, seen["xy"])
+        seen["at"] = torch.where(visible, torch.full_like(average, self.t), seen["at"])
+        seen["average"] = torch.where(visible, average, seen["average"])
+        known = seen["known"].to(average.dtype)
+        offset = (seen["xy"] - own) * known.unsqueeze(-1) * (self.relative or 1.0)
+        age = (self.t - seen["at"]) * known / s.horizon
+        parts = (known, offset[..., 0], offset[..., 1], age, seen["average"] * known)
+        return torch.cat(parts, -1)
 
     def _rescaled(self, obs: torch.Tensor, kind: str) -> torch.Tensor:
         if self.relative is None:
@@ -101,8 +126,3 @@ class AgentInputs:
         for name in RELATIVE_SEGMENTS[kind]:
             obs[..., lay[name]] *= self.relative
         return obs
-
-    @staticmethod
-    def _one_hot(actions: np.ndarray, count: int, opts: dict) -> torch.Tensor:
-        index = torch.from_numpy(np.asarray(actions, dtype=np.int64)).to(opts["device"])
-        return F.one_hot(index, count).to(opts["dtype"])

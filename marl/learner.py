@@ -19,7 +19,7 @@ from marl.buffer import EpisodeBatch
 from marl.config import LearnerConfig
 from marl.inputs import AgentInputs
 from marl.mixers import GroupQMixer, IndependentMixer, QMixer, VDNMixer
-from marl.networks import AgentQNetwork
+from marl.networks import AgentQNetwork, EntityQNetwork
 
 
 def build_mixer(
@@ -82,6 +82,13 @@ class ValueDecompositionLearner:
         self.target_agents.load_state_dict(self.agents.state_dict())
         self.target_mixer.load_state_dict(self.mixer.state_dict())
 
+    @torch.no_grad()
+    def soft_update_targets(self, tau: float) -> None:
+        """Polyak averaging: target <- (1 - tau) target + tau online, after every update."""
+        for online, target in ((self.agents, self.target_agents), (self.mixer, self.target_mixer)):
+            for p, q in zip(online.parameters(), target.parameters(), strict=True):
+                q.lerp_(p, tau)
+
     def loss(self, batch: EpisodeBatch) -> tuple[torch.Tensor, dict[str, float]]:
         """The TD loss of eq. (26) on the batch's filled slots."""
         cfg = self.config
@@ -106,15 +113,19 @@ class ValueDecompositionLearner:
                 else:
                     next_values.append(target_q[k][:, 1:].masked_fill(~avail, -torch.inf).amax(-1))
             next_value = self.target_mixer(torch.cat(next_values, -1), batch.state[:, 1:])
-            # The slot after the last filled one ends the episode: no bootstrap from it.
+            # The slot after the last filled one ends the episode: no bootstrap from it. A
+            # window cut before its episode's end bootstraps from the step after it.
             filled = batch.filled
-            nxt = torch.cat([filled[:, 1:], torch.zeros_like(filled[:, :1])], 1)
+            after = torch.zeros_like(filled[:, :1])
+            if batch.truncated is not None:
+                after = batch.truncated.to(filled.dtype).unsqueeze(-1)
+            nxt = torch.cat([filled[:, 1:], after], 1)
             terminal = (filled * (1 - nxt)).unsqueeze(-1)
             targets = td_lambda_targets(
                 batch.reward.unsqueeze(-1), next_value, terminal, cfg.gamma, cfg.td_lambda
             )
         mixed = self.mixer(chosen, batch.state[:, :-1])  # [B, T, G]
-        mask = batch.filled.unsqueeze(-1).expand_as(mixed)
+        mask = batch.trained.unsqueeze(-1).expand_as(mixed)
         td = (mixed - targets) * mask
         loss = (td**2).sum() / mask.sum()
         info = {
@@ -149,13 +160,20 @@ class ValueDecompositionLearner:
         grad_norm = torch.nn.utils.clip_grad_norm_(self.params, self.config.grad_clip)
         self.optimizer.step()
         self.updates += 1
+        if self.config.target_tau > 0:
+            self.soft_update_targets(self.config.target_tau)
         return {"loss": float(loss.detach()), "grad_norm": float(grad_norm), **info}
 
 
-def build_agents(inputs: AgentInputs, layout: ActionLayout, hidden: int) -> nn.ModuleDict:
+def build_agents(
+    inputs: AgentInputs, layout: ActionLayout, hidden: int, agent: str = "fc"
+) -> nn.ModuleDict:
     """One Q-network per agent type present in the scheme (TC has no GU agents), sized for
-    the agents' inputs."""
-    nets = {"uav": AgentQNetwork(inputs.uav_dim, layout.num_uav_actions, hidden)}
-    if layout.user_agents:
-        nets["user"] = AgentQNetwork(inputs.user_dim, layout.num_user_actions, hidden)
+    the agents' inputs: the paper's FC agent or the entity agent (`LearnerConfig.agent`)."""
+    counts = {"uav": layout.num_uav_actions, "user": layout.num_user_actions}
+    kinds = ("uav", "user") if layout.user_agents else ("uav",)
+    if agent == "entity":
+        nets = {k: EntityQNetwork(inputs.layouts[k], k, counts[k], hidden) for k in kinds}
+    else:
+        nets = {k: AgentQNetwork(inputs.layouts[k].dim, counts[k], hidden) for k in kinds}
     return nn.ModuleDict(nets)

@@ -1,4 +1,5 @@
-"""Local Q-networks (Section 5.1): FC -> GRU -> FC, one network per agent type.
+"""Local Q-networks (Section 5.1): FC -> GRU -> FC, one network per agent type (the paper's,
+`--agent fc`), or the same GRU and head behind an entity encoder (`--agent entity`).
 
 Agents of one type share the parameters; they differ through their own observations and
 their own GRU states. Training runs the fused `nn.GRU` over whole episodes (1.7x faster
@@ -35,3 +36,109 @@ class AgentQNetwork(nn.Module):
         """One decision: obs [N, obs_dim], h [1, N, hidden] -> (Q [N, A], new h)."""
         q, h = self.forward(obs.unsqueeze(1), h)
         return q.squeeze(1), h
+
+
+# The entities of each agent type's input (`marl.inputs.AgentInputs.layouts`): token groups of
+# per-entity segments, the first a visibility flag, the next two a relative x and y. How the
+# group is pooled: "attend" (a set: attention from the agent's own features, plus a masked max)
+# or "ordered" (a GU's UAVs stay in UAV order, since its action names one).
+ENTITY_GROUPS = {
+    "uav": (
+        ("uavs", ("uav_visible", "uav_dx", "uav_dy"), "attend"),
+        ("gus", ("gu_visible", "gu_dx", "gu_dy", "gu_average", "gu_power"), "attend"),
+        ("memory", ("memory_known", "memory_dx", "memory_dy", "memory_age", "memory_average"),
+         "attend"),
+    ),
+    "user": (("uavs", ("uav_visible", "uav_dx", "uav_dy"), "ordered"),),
+}  # fmt: skip
+
+
+def entity_indices(layout, kind: str) -> tuple[list[tuple[str, torch.Tensor, str]], torch.Tensor]:
+    """([(group, index [n, f] into the input, pooling)], index of the own features): a group's
+    tokens are input[..., index], the own features every segment no group takes."""
+    taken, groups = set(), []
+    for name, segments, pooling in ENTITY_GROUPS[kind]:
+        if segments[0] not in layout.names:
+            continue  # e.g. no memory input
+        columns = [torch.arange(layout[s].start, layout[s].stop) for s in segments]
+        groups.append((name, torch.stack(columns, -1), pooling))
+        taken.update(segments)
+    own = [torch.arange(layout[s].start, layout[s].stop) for s in layout.names if s not in taken]
+    return groups, torch.cat(own)
+
+
+class EntityEncoder(nn.Module):
+    """One step's input [..., D] -> embedding [..., hidden]: each entity a token (its features
+    and its distance, by one MLP per group), sets pooled by attention whose query is the
+    agent's own features (plus a masked max), ordered groups concatenated."""
+
+    def __init__(self, layout, kind: str, hidden: int, embed: int = 32, heads: int = 2) -> None:
+        super().__init__()
+        groups, own = entity_indices(layout, kind)
+        self.names = [name for name, _, _ in groups]
+        self.pooling = {name: pooling for name, _, pooling in groups}
+        self.embed, self.heads = embed, heads
+        for name, index, _ in groups:
+            self.register_buffer(f"index_{name}", index, persistent=False)
+        self.register_buffer("own_index", own, persistent=False)
+        self.own = nn.Sequential(nn.Linear(len(own), embed), nn.ReLU())
+        self.tokens = nn.ModuleDict(
+            {
+                name: nn.Sequential(
+                    nn.Linear(index.shape[1] + 1, embed), nn.ReLU(), nn.Linear(embed, embed)
+                )
+                for name, index, _ in groups
+            }
+        )
+        self.query = nn.ModuleDict(
+            {n: nn.Linear(embed, embed) for n, _, p in groups if p == "attend"}
+        )
+        width = embed + sum(
+            2 * embed if p == "attend" else embed * index.shape[0] for _, index, p in groups
+        )
+        self.out = nn.Linear(width, hidden)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        own = self.own(x[..., self.own_index])
+        parts = [own]
+        for name in self.names:
+            raw = x[..., getattr(self, f"index_{name}")]  # [..., n, f]
+            distance = raw[..., 1:3].square().sum(-1, keepdim=True).sqrt()
+            token = self.tokens[name](torch.cat([raw, distance], -1))  # [..., n, e]
+            present = raw[..., 0] > 0  # [..., n]
+            token = token * present.unsqueeze(-1)
+            if self.pooling[name] == "ordered":
+                parts.append(token.flatten(-2))
+                continue
+            parts.extend(self._attend(self.query[name](own), token, present))
+        return torch.relu(self.out(torch.cat(parts, -1)))
+
+    def _attend(self, query: torch.Tensor, token: torch.Tensor, present: torch.Tensor):
+        """Multi-head attention over the present tokens (keys = values = tokens) and their max;
+        zeros where none is present."""
+        h, d = self.heads, self.embed // self.heads
+        q = query.unflatten(-1, (h, d))  # [..., h, d]
+        k = token.unflatten(-1, (h, d))  # [..., n, h, d]
+        logits = (k * q.unsqueeze(-3)).sum(-1) / d**0.5  # [..., n, h]
+        logits = logits.masked_fill(~present.unsqueeze(-1), -torch.inf)
+        any_present = present.any(-1, keepdim=True)  # [..., 1]
+        weights = torch.softmax(logits, -2).nan_to_num(0.0)  # [..., n, h]
+        pooled = (weights.unsqueeze(-1) * k).sum(-3).flatten(-2)  # [..., e]
+        peak = token.masked_fill(~present.unsqueeze(-1), -torch.inf).amax(-2)
+        peak = torch.where(any_present, peak, torch.zeros_like(peak))
+        return pooled, peak
+
+
+class EntityQNetwork(AgentQNetwork):
+    """Q^{xi}(o, .) with an entity encoder in place of the FC input layer: the other UAVs, the
+    GUs and the remembered GUs of an agent's own input become tokens (`EntityEncoder`), then
+    the GRU and the FC head as in `AgentQNetwork`. One network per agent type, as eq. (20)."""
+
+    def __init__(self, layout, kind: str, num_actions: int, hidden: int = 128) -> None:
+        super().__init__(layout.dim, num_actions, hidden)
+        del self.fc_in
+        self.encoder = EntityEncoder(layout, kind, hidden)
+
+    def forward(self, obs: torch.Tensor, h: torch.Tensor | None = None):
+        x, h = self.gru(self.encoder(obs), h)
+        return self.fc_out(x), h

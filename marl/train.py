@@ -4,9 +4,10 @@
 
 Episodes are played on layouts of the training stream (`env.layouts`), snapshots scored on
 the validation stream, so no layout any evaluation names is ever trained on. Writes
-`checkpoint.pt` (atomically, every few minutes, at the end and on SIGINT/SIGTERM),
-TensorBoard scalars (`charts/`, `losses/`) and `metrics.csv` into the run directory.
-The replay buffer is not checkpointed: a resumed run refills it before updating again.
+`checkpoint.pt` (atomically, every few minutes, at the end and on SIGINT/SIGTERM), `best.pt`
+(the snapshot with the best validation score so far), TensorBoard scalars (`charts/`,
+`losses/`) and `metrics.csv` into the run directory. The replay buffer is not checkpointed:
+a resumed run refills it before updating again.
 """
 
 from __future__ import annotations

@@ -53,7 +53,7 @@ CSV_FIELDS = (
 
 def build_learner(config: TrainConfig, env: UplinkEnv, inputs: AgentInputs):
     """The algorithm's learner: the value-decomposition family with its mixer, or MADDPG."""
-    agents = build_agents(inputs, env.layout, config.learner.hidden)
+    agents = build_agents(inputs, env.layout, config.learner.hidden, config.learner.agent)
     if config.run.algo == "maddpg":
         counts = {"uav": env.num_uavs, "user": env.num_user_agents}
         return MADDPGLearner(
@@ -73,6 +73,11 @@ class Trainer:
         if run.threads:
             torch.set_num_threads(run.threads)
         self.scenario = load_scenario(run.scenario)
+        if learn.chunk_slots + learn.burn_in_slots > self.scenario.horizon:
+            raise ValueError(
+                f"--chunk-slots + --burn-in-slots: {learn.chunk_slots} + {learn.burn_in_slots} "
+                f"exceeds the scenario's horizon {self.scenario.horizon}"
+            )
         random.seed(run.seed)
         np.random.seed(run.seed)
         torch.manual_seed(run.seed)
@@ -139,6 +144,15 @@ class Trainer:
         save_checkpoint(self.checkpoint_path, self.state_dict())
 
     # ----------------------------------------------------------------- steps
+    def sample(self):
+        """One update's batch: whole episodes, or windows with burn-in (`--chunk-slots`)."""
+        learn = self.config.learner
+        if learn.chunk_slots:
+            return self.buffer.sample_windows(
+                learn.batch_episodes, learn.chunk_slots, learn.burn_in_slots, self.generator
+            )
+        return self.buffer.sample(learn.batch_episodes, self.generator)
+
     def collect(self) -> float:
         """Play num_envs episodes, store them; returns their mean Gamma_f (Gbit)."""
         k = self.config.run.num_envs
@@ -243,18 +257,23 @@ class Trainer:
                 info = {"loss": math.nan}
                 if self.buffer.size >= learn.batch_episodes:
                     for _ in range(learn.updates_per_collection):
-                        batch = self.buffer.sample(learn.batch_episodes, self.generator)
-                        info = self.learner.train_step(batch.to(run.device))
+                        info = self.learner.train_step(self.sample().to(run.device))
                 episodes = self.counters["episodes"]
-                if episodes - self.counters["last_target_episode"] >= learn.target_update_episodes:
+                since = episodes - self.counters["last_target_episode"]
+                if since >= learn.target_update_episodes and not learn.target_tau:
                     self.learner.update_targets()
                     self.counters["last_target_episode"] = episodes
                 evaluated = episodes - self.counters["last_eval_episode"] >= run.eval_every_episodes
                 evaluated = evaluated or self.finished(start)
                 if evaluated:
                     last_eval = self.evaluate()
+                    best = max((e[1] for e in self.evaluations), default=-math.inf)
                     self.evaluations.append([episodes, last_eval])
                     self.counters["last_eval_episode"] = episodes
+                    if last_eval > best:
+                        # The snapshot that scored best on the validation layouts so far
+                        # (snapshots of one run swing by several Gbit).
+                        save_checkpoint(run_dir / "best.pt", self.state_dict())
                     writer.add_scalar("charts/eval_gamma_f_gbit", last_eval, episodes)
                 wall = self.counters["wall_s"] + time.perf_counter() - start
                 eps = self.epsilon(self.counters["slots"])

@@ -16,8 +16,8 @@ which an agent has on board.
 - GU: request the nearest visible UAV at full power; with no UAV in sight, keep the last
   association (UAV 1 at the start).
 
-The rule is vectorized over any batch shape [...] (a batch of episodes and agents for
-training-time advice, or one agent on board with shape []); torch callers hand it
+The rule is vectorized over any batch shape [...] (a batch of episodes and agents, or one
+agent on board with shape []); torch callers hand it
 `tensor.numpy()` views (`marl.rollout.RuleActor`, `marl.inputs`).
 """
 

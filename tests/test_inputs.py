@@ -6,7 +6,6 @@ import torch
 from env import UplinkEnv
 from marl.config import InputConfig
 from marl.inputs import AgentInputs
-from marl.rollout import RuleActor, availability
 
 
 def test_no_extra_input_is_the_bare_observation(tiny):
@@ -55,28 +54,3 @@ def test_relative_positions_scaled_by_the_sense_range_on_request(tiny):
     for name in ("own_xy", "gu_visible", "gu_average"):
         assert torch.equal(obs["uav"][..., lay[name]], out.uav_obs[..., lay[name]])
     assert torch.equal(state, out.state)
-
-
-@pytest.mark.parametrize("scheme", ["tapc", "tpc", "fdma_tac"])
-def test_advice_is_what_the_rule_plays(paper, scheme):
-    env = UplinkEnv(paper, num_envs=4, scheme=scheme)
-    actor = RuleActor(env)
-    inputs = AgentInputs(env, InputConfig(rule_advice=True))
-    a_uav, a_user = env.layout.num_uav_actions, env.layout.num_user_actions
-    assert inputs.uav_dim == env.uav_obs_dim + a_uav
-    assert inputs.user_dim == env.user_obs_dim + a_user
-    out = env.reset(seed=2)
-    hidden = actor.initial_state(4, {"uav": 4})
-    changed = 0
-    for _ in range(30):
-        advised, _ = inputs.observe(out)
-        previous = hidden["uav"]
-        obs = {"uav": out.uav_obs, "user": out.user_obs}
-        actions, hidden = actor.act(obs, availability(out), hidden)
-        assert torch.equal(advised["uav"][..., :-a_uav], out.uav_obs)
-        assert torch.equal(advised["uav"][..., -a_uav:].argmax(-1), actions["uav"])
-        assert torch.equal(advised["user"][..., -a_user:].argmax(-1), actions["user"])
-        changed += int((actions["uav"].numpy() != previous).sum())
-        inputs.played(actions["uav"])
-        out = env.step(actions["uav"], actions["user"])
-    assert changed > 16  # the UAVs turned, so the advice was more than "keep going"

@@ -1,5 +1,5 @@
 """The local rule (policies.local_rule): what it does, that it is decentralized, and that one
-implementation acts the same batched (training-time advice) and at batch 1 (on board)."""
+implementation acts the same batched (training) and at batch 1 (on board)."""
 
 import dataclasses
 import json

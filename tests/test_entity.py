@@ -1,0 +1,259 @@
+"""The entity agent (`--agent entity`), the GU memory input, windows with burn-in, Polyak
+targets and the best snapshot."""
+
+import numpy as np
+import pytest
+import torch
+
+from env import UplinkEnv
+from marl.buffer import EpisodeBuffer
+from marl.checkpoint import load_checkpoint
+from marl.config import InputConfig, LearnerConfig
+from marl.deploy import NumpyAgent
+from marl.execution import load_policy
+from marl.inputs import AgentInputs
+from marl.learner import ValueDecompositionLearner, build_agents, build_mixer
+from marl.rollout import Team, run_episodes
+from marl.trainer import Trainer
+
+from .conftest import run_module, small_config
+
+ENTITY_INPUTS = InputConfig(time=True, last_action=True, memory=True, relative_scale="sense")
+
+
+def entity_team(env, hidden=16, seed=0):
+    torch.manual_seed(seed)
+    inputs = AgentInputs(env, ENTITY_INPUTS)
+    return Team(build_agents(inputs, env.layout, hidden, "entity"), ENTITY_INPUTS)
+
+
+def test_memory_keeps_the_last_sight_of_a_gu_gone_out_of_range(tiny):
+    # One UAV flies away from a GU it starts next to: once out of range, the memory still
+    # holds where it saw it (relative to where the UAV is now) and how long ago.
+    s = tiny.replace(
+        sense_range=150.0,
+        uav_start=[[50.0, 100.0], [550.0, 550.0]],
+        user_positions=[[100.0, 100.0], [300.0, 300.0], [550.0, 450.0]],
+    )
+    env = UplinkEnv(s, dtype=torch.float64)
+    inputs = AgentInputs(env, InputConfig(memory=True))
+    lay, m = inputs.layouts["uav"], s.num_users
+    out = env.reset(seed=0)
+    obs, _ = inputs.observe(out)
+    assert obs["uav"][0, 0, lay["memory_known"]].tolist() == [1.0, 0.0, 0.0]
+    moves = torch.tensor([[0, 2]])  # UAV 1 flies +x, UAV 2 -x
+    last_sight = 0
+    for t in range(1, 4):
+        inputs.played(moves)
+        out = env.step(moves, torch.zeros(1, m, dtype=torch.long))
+        obs, _ = inputs.observe(out)
+        if out.uav_obs[0, 0, env.obs_layout.uav["gu_visible"]][0] > 0:
+            last_sight = t
+            xy = out.uav_obs[0, 0, env.obs_layout.uav["own_xy"]] * s.area
+    x = obs["uav"][0, 0]
+    assert x[env.obs_layout.uav["gu_visible"]][0] == 0  # now out of sight (250 m away)
+    assert x[lay["memory_known"]][0] == 1
+    assert last_sight == 2  # 150 m away after two moves: still in range
+    assert float(xy[0]) == pytest.approx(250.0)
+    flown = 3 * s.step_length
+    assert float(x[lay["memory_dx"]][0]) == pytest.approx((50.0 - flown) / s.area)
+    assert float(x[lay["memory_dy"]][0]) == pytest.approx(0.0)
+    assert float(x[lay["memory_age"]][0]) == pytest.approx(1 / s.horizon)
+    # A GU never seen is all zeros.
+    assert x[lay["memory_known"]][1] == 0 and x[lay["memory_dx"]][1] == 0
+
+
+def test_entity_encoder_ignores_the_order_of_the_gus(tiny):
+    env = UplinkEnv(tiny, num_envs=1, dtype=torch.float32)
+    team = entity_team(env)
+    inputs = AgentInputs(env, ENTITY_INPUTS)
+    obs, _ = inputs.observe(env.reset(seed=3))
+    x = obs["uav"][0].clone()  # [U, D]
+    x[:, inputs.layouts["uav"]["gu_visible"]] = 1.0  # every GU in sight, so order matters
+    lay = inputs.layouts["uav"]
+    perm = torch.tensor([2, 0, 1])
+    swapped = x.clone()
+    for name in lay.names:
+        if name.startswith(("gu_", "memory_")):
+            swapped[:, lay[name]] = x[:, lay[name]][:, perm]
+    encoder = team.agents["uav"].encoder
+    with torch.no_grad():
+        assert torch.allclose(encoder(x), encoder(swapped), atol=1e-6)
+        # ... but not what the GUs are: moving one GU changes the embedding.
+        moved = x.clone()
+        moved[:, lay["gu_dx"].start] += 0.3
+        assert not torch.allclose(encoder(x), encoder(moved), atol=1e-4)
+
+
+@pytest.mark.parametrize("scheme", ["tapc", "tc"])
+def test_numpy_executor_decides_like_the_entity_network(tiny, scheme):
+    env = UplinkEnv(tiny, num_envs=1, scheme=scheme)
+    team = entity_team(env, hidden=24, seed=2)
+    batch = run_episodes(env, team, seed=5, epsilon=lambda t: 0.5)
+    for kind, net in team.agents.items():
+        agent = NumpyAgent(net)
+        with torch.no_grad():
+            q_seq, _ = net(batch.obs[kind][0, :, 0].unsqueeze(0))
+        h = agent.initial_state()
+        for t in range(10):
+            q, h = agent.step(batch.obs[kind][0, t, 0].numpy(), h)
+            assert q == pytest.approx(q_seq[0, t].numpy(), abs=1e-5)
+
+
+def test_entity_execution_is_decentralized(tiny):
+    env = UplinkEnv(tiny, num_envs=1)
+    team = entity_team(env)
+    inputs = AgentInputs(env, ENTITY_INPUTS)
+    out = env.reset(seed=0)
+    obs, _ = inputs.observe(out)
+    avail = {"uav": out.uav_avail > 0, "user": out.user_avail > 0}
+    hidden = team.initial_state(1, {"uav": 2, "user": 3})
+    with torch.no_grad():
+        base = {k: net.step(obs[k][0], hidden[k])[0] for k, net in team.agents.items()}
+        for kind in ("uav", "user"):
+            changed = {k: v.clone() for k, v in obs.items()}
+            changed[kind][0, 0] = torch.rand_like(changed[kind][0, 0])
+            q = team.agents[kind].step(changed[kind][0], hidden[kind])[0]
+            assert torch.equal(q[1:], base[kind][1:]) and not torch.equal(q[0], base[kind][0])
+    actions, _ = team.act(obs, avail, hidden)
+    assert actions["uav"].shape == (1, 2)
+
+
+def filled_buffer(tiny, episodes=4):
+    env = UplinkEnv(tiny, num_envs=episodes)
+    team = entity_team(env)
+    inputs = AgentInputs(env, ENTITY_INPUTS)
+    shapes = {
+        "uav": (2, inputs.uav_dim, env.layout.num_uav_actions),
+        "user": (3, inputs.user_dim, env.layout.num_user_actions),
+    }
+    buffer = EpisodeBuffer(8, tiny.horizon, shapes, inputs.state_dim)
+    batch = run_episodes(env, team, seed=0, epsilon=lambda t: 1.0)
+    buffer.add(batch)
+    return buffer, batch, team, env
+
+
+def test_windows_are_slices_of_their_episodes_with_burn_in_out_of_the_loss(tiny):
+    buffer, whole, _, _ = filled_buffer(tiny)
+    gen = torch.Generator().manual_seed(0)
+    slots, burn = 6, 4
+    for _ in range(20):
+        w = buffer.sample_windows(4, slots, burn, gen)
+        assert w.obs["uav"].shape[1] == slots + burn + 1
+        assert w.reward.shape[1] == slots + burn
+        # Exactly `slots` trained slots per window, all after its burn-in.
+        assert w.loss_mask.sum(1).tolist() == [float(slots)] * 4
+        for b in range(4):
+            # The window is a contiguous piece of one stored episode.
+            match = [
+                (e, t0)
+                for e in range(4)
+                for t0 in range(tiny.horizon - slots - burn + 1)
+                if torch.equal(w.reward[b], whole.reward[e, t0 : t0 + slots + burn])
+                and torch.equal(w.obs["user"][b], whole.obs["user"][e, t0 : t0 + slots + burn + 1])
+            ]
+            assert match, "window is not a slice of a stored episode"
+            e, t0 = match[0]
+            trained = w.loss_mask[b].nonzero().flatten()
+            first = int(trained[0])
+            # Burn-in before the trained slots: `burn` slots, or the episode's own start.
+            assert first == burn or t0 == 0
+            assert bool(w.truncated[b]) == (t0 + slots + burn < tiny.horizon)
+    with pytest.raises(ValueError, match="exceeds the horizon"):
+        buffer.sample_windows(4, tiny.horizon, 1, gen)
+
+
+def test_a_window_of_the_whole_episode_has_the_whole_episode_loss(tiny):
+    buffer, whole, team, env = filled_buffer(tiny)
+    cfg = LearnerConfig(hidden=16, td_lambda=0.6)
+    mixer = build_mixer("hc_qmix", [2, 3], buffer.state.shape[-1], cfg)
+    learner = ValueDecompositionLearner(team.agents, mixer, cfg)
+    w = buffer.sample_windows(4, tiny.horizon, 0, torch.Generator().manual_seed(0))
+    assert not w.truncated.any()
+    order = [int((whole.reward == r).all(1).nonzero()[0]) for r in w.reward]
+    ref = buffer.sample(4, torch.Generator().manual_seed(1))
+    ref_order = [int((whole.reward == r).all(1).nonzero()[0]) for r in ref.reward]
+    assert sorted(order) == sorted(ref_order) == [0, 1, 2, 3]
+    with torch.no_grad():
+        loss_w, _ = learner.loss(w)
+        loss_whole, _ = learner.loss(ref)
+        assert float(loss_w) == pytest.approx(float(loss_whole), rel=1e-5)
+        # A window cut before its episode's end bootstraps from the step after it: taking
+        # its last slot as terminal instead gives another loss.
+        short = buffer.sample_windows(4, 5, 2, torch.Generator().manual_seed(3))
+        assert short.truncated.all()
+        _, info = learner.loss(short)
+        short.truncated = torch.zeros_like(short.truncated)
+        _, terminal = learner.loss(short)
+        assert info["target_mean"] > terminal["target_mean"]
+
+
+def test_polyak_targets_move_by_tau(tiny):
+    _, _, team, _ = filled_buffer(tiny)
+    cfg = LearnerConfig(hidden=16, target_tau=0.25)
+    mixer = build_mixer("hc_qmix", [2, 3], 10, cfg)
+    learner = ValueDecompositionLearner(team.agents, mixer, cfg)
+    before = [p.clone() for p in learner.target_agents.parameters()]
+    with torch.no_grad():
+        for p in learner.agents.parameters():
+            p.add_(1.0)
+    learner.soft_update_targets(0.25)
+    for old, new, online in zip(
+        before, learner.target_agents.parameters(), learner.agents.parameters(), strict=True
+    ):
+        assert torch.allclose(new, old + 0.25 * (online - old))
+
+
+def test_entity_training_keeps_the_best_snapshot_and_it_loads(tmp_path):
+    cfg = small_config(
+        tmp_path,
+        agent="entity",
+        memory=True,
+        last_action=True,
+        chunk_slots=8,
+        burn_in_slots=4,
+        target_tau=0.05,
+        episodes=24,
+    )
+    Trainer(cfg).run()
+    run = tmp_path / "run"
+    best = load_checkpoint(run / "best.pt")
+    final = load_checkpoint(run / "checkpoint.pt")
+    scores = [e[1] for e in final["evaluations"]]
+    assert len(scores) >= 2
+    # best.pt holds the snapshot of the best validation score, taken when it was scored.
+    assert best["evaluations"][-1][1] == max(scores)
+    policy = load_policy(run / "best.pt")
+    assert policy.config.learner.agent == "entity" and policy.config.inputs.memory
+    assert np.isfinite(best["evaluations"][-1][1])
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (("--chunk-slots", 18, "--burn-in-slots", 5), "--chunk-slots + --burn-in-slots: 18 + 5"),
+        (("--burn-in-slots", 5), "--burn-in-slots: needs --chunk-slots > 0"),
+        (("--agent", "attention"), "--agent: unknown value 'attention'; allowed: fc, entity"),
+        (("--target-tau", 2), "--target-tau: must be in [0, 1], got 2.0"),
+    ],
+)
+def test_bad_learning_options_are_one_line_and_leave_no_run(tmp_path, args, message):
+    run = tmp_path / "run"
+    result = run_module(
+        "marl.train", "--scenario", "scenarios/tiny.yaml", "--episodes", 4, "--run-dir", run, *args
+    )
+    assert result.returncode == 2
+    assert message in result.stderr and "Traceback" not in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
+    assert not run.exists()
+
+
+def test_a_config_from_before_the_advice_was_removed_loads_only_without_it():
+    from marl.config import TrainConfig
+
+    data = TrainConfig().to_dict()
+    data["inputs"]["rule_advice"] = False
+    assert TrainConfig.from_dict(data) == TrainConfig()
+    data["inputs"]["rule_advice"] = True
+    with pytest.raises(ValueError, match="--input-rule-advice was removed"):
+        TrainConfig.from_dict(data)
