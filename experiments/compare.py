@@ -7,10 +7,9 @@ For each seed, the scenario's own rule draws the layout (GU positions and UAV st
 BCD/SCA solver plans the episode knowing everything; the MARL policy plays it by distributed
 execution; reference plans (`policies.reference`) hover where the UAVs start and over k-means
 centres; the local rule of `policies.local_rule` plays it on each agent's own observations and
-a UAV's memory of them (what a hand-written distributed policy gets, and the shipped policy's
-adviser), and
-once more seeing every entity (its price of partial observation); every other compatible
-checkpoint shipped in `checkpoints/` (other schemes, full sensing, no advice) is played too.
+a UAV's memory of them (what a hand-written distributed policy gets), and once more seeing
+every entity (its price of partial observation); every other compatible
+checkpoint shipped in `checkpoints/` (other schemes, full sensing, the paper method) is played too.
 Every plan is scored by `env.evaluate_plan`. The table reports, per method, the mean and
 spread over seeds of Gamma_f, total throughput and Jain index, the gap to the solver
 (1 - Gamma_f / Gamma_f of BCD/SCA) and to the certified upper bound, the solver's wall time

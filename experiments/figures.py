@@ -32,7 +32,7 @@ def label(method: str) -> str:
     text = method.replace("hc_qmix_", "HC-QMIX ").replace("_paper", "")
     for scheme in ("fdma_tac", "tapc", "tpc", "tc"):
         text = text.replace(scheme, scheme.upper().replace("_", "-"))
-    return text.replace("_no_advice", ", paper method").replace("_full_sensing", ", full sensing")
+    return text.replace("_fc", ", paper method").replace("_full_sensing", ", full sensing")
 
 
 def _save(fig, path: str | Path) -> Path:

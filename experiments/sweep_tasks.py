@@ -98,7 +98,7 @@ def _rule(task: Task, scenario) -> dict[str, Any]:
 
 
 def _marl(task: Task, scenario, context: SweepContext) -> dict[str, Any]:
-    """Train HC-QMIX (the paper's method: no advice, as `experiments.curves`) at this point for
+    """Train HC-QMIX (the paper's method, as `experiments.curves`) at this point for
     the budget, from scratch, then score it by distributed execution on the sweep's layouts."""
     from env.scenario import to_dict
     from experiments.curves import TRAIN_OPTIONS, VALUE_OPTIONS
