@@ -4,7 +4,9 @@ updates on whole episodes (the paper's) against windows with burn-in (`--chunk-s
 `--burn-in-slots`: truncated backpropagation through time). Prints one JSON object.
 
     python benchmarks/train_throughput.py [--scenario scenarios/paper.yaml] [--hidden 128]
-        [--chunk-slots 30] [--burn-in-slots 10]
+        [--chunk-slots 30] [--burn-in-slots 10] [--agent fc|entity]
+
+`--agent entity` measures the entity agent with the inputs it reads (GU memory, last move).
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ from marl.config import TrainConfig
 from marl.trainer import Trainer
 
 
-def trainer_for(scenario: str, num_envs: int, hidden: int, **learner) -> Trainer:
+def trainer_for(scenario: str, num_envs: int, hidden: int, **settings) -> Trainer:
     cfg = TrainConfig.flat(
         scenario=scenario,
         num_envs=num_envs,
@@ -27,14 +29,14 @@ def trainer_for(scenario: str, num_envs: int, hidden: int, **learner) -> Trainer
         episodes=1,
         buffer_episodes=64,
         run_dir="/tmp/train_throughput",
-        **learner,
+        **settings,
     )
     return Trainer(cfg)
 
 
-def collection(scenario: str, num_envs: int, hidden: int) -> float:
+def collection(scenario: str, num_envs: int, hidden: int, **settings) -> float:
     """Slots collected per second by epsilon-greedy acting on K parallel episodes."""
-    trainer = trainer_for(scenario, num_envs, hidden)
+    trainer = trainer_for(scenario, num_envs, hidden, **settings)
     trainer.collect()  # warm-up
     start = time.perf_counter()
     for _ in range(2):
@@ -42,9 +44,9 @@ def collection(scenario: str, num_envs: int, hidden: int) -> float:
     return 2 * num_envs * trainer.scenario.horizon / (time.perf_counter() - start)
 
 
-def updates(scenario: str, hidden: int, count: int, **learner) -> dict:
+def updates(scenario: str, hidden: int, count: int, **settings) -> dict:
     """Seconds per batch-32 update, and the slots in the loss per second."""
-    trainer = trainer_for(scenario, 32, hidden, **learner)
+    trainer = trainer_for(scenario, 32, hidden, **settings)
     trainer.collect()
     trainer.learner.train_step(trainer.sample())  # warm-up
     start = time.perf_counter()
@@ -69,17 +71,23 @@ def main() -> None:
     parser.add_argument("--updates", type=int, default=10)
     parser.add_argument("--chunk-slots", type=int, default=30)
     parser.add_argument("--burn-in-slots", type=int, default=10)
+    parser.add_argument("--agent", choices=("fc", "entity"), default="fc")
     args = parser.parse_args()
-    result: dict = {"threads": torch.get_num_threads(), "hidden": args.hidden}
+    agent = {"agent": args.agent}
+    if args.agent == "entity":
+        agent.update(memory=True, last_action=True)
+    result: dict = {"threads": torch.get_num_threads(), "hidden": args.hidden, **agent}
     for k in (1, 32):
-        result[f"collected_slots_per_s_K={k}"] = round(collection(args.scenario, k, args.hidden))
-    whole = updates(args.scenario, args.hidden, args.updates)
+        rate = collection(args.scenario, k, args.hidden, **agent)
+        result[f"collected_slots_per_s_K={k}"] = round(rate)
+    whole = updates(args.scenario, args.hidden, args.updates, **agent)
     windows = updates(
         args.scenario,
         args.hidden,
         args.updates,
         chunk_slots=args.chunk_slots,
         burn_in_slots=args.burn_in_slots,
+        **agent,
     )
     result["whole_episodes"] = whole
     result[f"windows_{args.chunk_slots}+{args.burn_in_slots}"] = windows
