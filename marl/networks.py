@@ -11,6 +11,8 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from marl.inputs import MEMORY_SEGMENTS
+
 
 class AgentQNetwork(nn.Module):
     """Q^{xi}(o, .): obs [..., obs_dim] -> Q-values [..., num_actions], eq. (20)."""
@@ -46,8 +48,7 @@ ENTITY_GROUPS = {
     "uav": (
         ("uavs", ("uav_visible", "uav_dx", "uav_dy"), "attend"),
         ("gus", ("gu_visible", "gu_dx", "gu_dy", "gu_average", "gu_power"), "attend"),
-        ("memory", ("memory_known", "memory_dx", "memory_dy", "memory_age", "memory_average"),
-         "attend"),
+        ("memory", MEMORY_SEGMENTS, "attend"),
     ),
     "user": (("uavs", ("uav_visible", "uav_dx", "uav_dy"), "ordered"),),
 }  # fmt: skip
