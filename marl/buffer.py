@@ -53,6 +53,14 @@ class EpisodeBatch:
         )
 
 
+def check_window(slots: int, burn_in: int, horizon: int) -> None:
+    """A window of `slots` after `burn_in` slots must fit in an episode."""
+    if slots + burn_in > horizon:
+        raise ValueError(
+            f"--chunk-slots + --burn-in-slots: {slots} + {burn_in} exceeds the horizon {horizon}"
+        )
+
+
 class EpisodeBuffer:
     """Ring buffer of the most recent `capacity` episodes."""
 
@@ -121,11 +129,7 @@ class EpisodeBuffer:
         of the loss. The trained part starts uniformly in [0, T - slots]; one that starts
         earlier than `burn_in` has the episode's own start before it (the true initial state)."""
         horizon = self.horizon
-        if slots + burn_in > horizon:
-            raise ValueError(
-                f"--chunk-slots + --burn-in-slots: {slots} + {burn_in} exceeds the horizon "
-                f"{horizon}"
-            )
+        check_window(slots, burn_in, horizon)
         if self.size < batch_size:
             raise ValueError(f"buffer holds {self.size} episodes, fewer than batch {batch_size}")
         width = slots + burn_in

@@ -17,12 +17,20 @@ from marl.inputs import MEMORY_SEGMENTS
 class AgentQNetwork(nn.Module):
     """Q^{xi}(o, .): obs [..., obs_dim] -> Q-values [..., num_actions], eq. (20)."""
 
-    def __init__(self, obs_dim: int, num_actions: int, hidden: int = 128) -> None:
+    def __init__(
+        self, obs_dim: int, num_actions: int, hidden: int = 128, encoder: nn.Module | None = None
+    ) -> None:
         super().__init__()
         self.obs_dim, self.num_actions, self.hidden = obs_dim, num_actions, hidden
-        self.fc_in = nn.Linear(obs_dim, hidden)
+        # The paper's FC input layer, or an encoder [..., obs_dim] -> [..., hidden] in its place.
+        self.fc_in = nn.Linear(obs_dim, hidden) if encoder is None else None
         self.gru = nn.GRU(hidden, hidden, batch_first=True)
         self.fc_out = nn.Linear(hidden, num_actions)
+        self.encoder = encoder
+
+    def encode(self, obs: torch.Tensor) -> torch.Tensor:
+        """The GRU's input [..., hidden] for obs [..., obs_dim]."""
+        return torch.relu(self.fc_in(obs)) if self.encoder is None else self.encoder(obs)
 
     def initial_state(self, batch: int, device: torch.device | str = "cpu") -> torch.Tensor:
         """All-zero hidden state [1, batch, hidden] (Algorithm 1, line 5)."""
@@ -30,8 +38,7 @@ class AgentQNetwork(nn.Module):
 
     def forward(self, obs: torch.Tensor, h: torch.Tensor | None = None):
         """obs [N, L, obs_dim] (N sequences of length L) -> (Q [N, L, A], h [1, N, hidden])."""
-        x = torch.relu(self.fc_in(obs))
-        x, h = self.gru(x, h)
+        x, h = self.gru(self.encode(obs), h)
         return self.fc_out(x), h
 
     def step(self, obs: torch.Tensor, h: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -136,10 +143,4 @@ class EntityQNetwork(AgentQNetwork):
     the GRU and the FC head as in `AgentQNetwork`. One network per agent type, as eq. (20)."""
 
     def __init__(self, layout, kind: str, num_actions: int, hidden: int = 128) -> None:
-        super().__init__(layout.dim, num_actions, hidden)
-        del self.fc_in
-        self.encoder = EntityEncoder(layout, kind, hidden)
-
-    def forward(self, obs: torch.Tensor, h: torch.Tensor | None = None):
-        x, h = self.gru(self.encoder(obs), h)
-        return self.fc_out(x), h
+        super().__init__(layout.dim, num_actions, hidden, EntityEncoder(layout, kind, hidden))

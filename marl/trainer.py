@@ -21,7 +21,7 @@ from tqdm import tqdm
 
 from env import Split, UplinkEnv, load_scenario
 from env.scenario import to_dict
-from marl.buffer import EpisodeBuffer
+from marl.buffer import EpisodeBuffer, check_window
 from marl.checkpoint import (
     CheckpointError,
     load_checkpoint,
@@ -73,11 +73,7 @@ class Trainer:
         if run.threads:
             torch.set_num_threads(run.threads)
         self.scenario = load_scenario(run.scenario)
-        if learn.chunk_slots + learn.burn_in_slots > self.scenario.horizon:
-            raise ValueError(
-                f"--chunk-slots + --burn-in-slots: {learn.chunk_slots} + {learn.burn_in_slots} "
-                f"exceeds the scenario's horizon {self.scenario.horizon}"
-            )
+        check_window(learn.chunk_slots, learn.burn_in_slots, self.scenario.horizon)
         random.seed(run.seed)
         np.random.seed(run.seed)
         torch.manual_seed(run.seed)
