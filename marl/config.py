@@ -19,6 +19,10 @@ SCHEMES = ("tapc", "tpc", "tc", "fdma_tac")
 RELATIVE_SCALES = ("area", "sense")
 # The local Q-network: the paper's FC -> GRU -> FC, or an entity encoder before the GRU.
 AGENTS = ("fc", "entity")
+# The entity agent's GU head: one FC over all GU actions, or per UAV from its token.
+GU_HEADS = ("flat", "per_uav")
+# The schemes whose GU actions name a UAV (the per-UAV head needs one).
+ASSOCIATING_SCHEMES = ("tapc", "fdma_tac")
 
 
 def _flag(name: str, group: str = "") -> str:
@@ -88,6 +92,13 @@ class LearnerConfig:
     agent: str = "fc"
     """local network: fc (the paper's FC -> GRU -> FC) or entity (other UAVs, GUs and
     remembered GUs as tokens pooled by attention, then the GRU and FC head)"""
+    gu_head: str = "flat"
+    """entity agent: flat (one FC head over a GU's actions) or per_uav (the Q-values of
+    associating with UAV u from the GRU output and UAV u's token, by weights shared across
+    the UAVs; TAPC and FDMA-TAC)"""
+    token_relations: bool = False
+    """entity agent: each GU token of a UAV (seen or remembered) also holds how much nearer
+    to that GU the nearest other UAV in sight is than the UAV itself"""
     lr: float = 5e-4
     """Adam learning rate"""
     gamma: float = 0.99
@@ -133,6 +144,12 @@ class LearnerConfig:
         _at_least_one(self, ("hidden", "buffer_episodes", "batch_episodes"))
         if self.agent not in AGENTS:
             raise ValueError(f"--agent: unknown value {self.agent!r}; allowed: {', '.join(AGENTS)}")
+        if self.gu_head not in GU_HEADS:
+            raise ValueError(
+                f"--gu-head: unknown value {self.gu_head!r}; allowed: {', '.join(GU_HEADS)}"
+            )
+        if self.agent != "entity" and (self.gu_head != "flat" or self.token_relations):
+            raise ValueError("--gu-head and --token-relations: need --agent entity")
         _at_least_one(self, ("updates_per_collection", "mixer_embed", "hypernet_embed"))
         if self.batch_episodes > self.buffer_episodes:
             raise ValueError("--batch-episodes: must not exceed --buffer-episodes")
@@ -187,6 +204,10 @@ class InputConfig:
     """append each UAV's memory of the GUs it has seen (per GU: seen once, last-seen position
     relative to its own now, slots since / T, average at that sight): what it saw before and
     now cannot see, held on board like its GRU state"""
+    coverage: bool = False
+    """append each UAV's coverage of the area (the share of the cells of a 20 x 20 map it has
+    never had in sensing range, the relative position of the nearest one): where it has
+    looked before"""
     relative_scale: str = "area"
     """divide relative positions by the area (the observation's own scale) or by the sense
     range (in [-1, 1])"""
@@ -217,6 +238,11 @@ class TrainConfig:
         self.run.validate()
         self.learner.validate(self.run.algo)
         self.inputs.validate()
+        if self.learner.gu_head == "per_uav" and self.run.scheme not in ASSOCIATING_SCHEMES:
+            raise ValueError(
+                f"--gu-head per_uav: the GU actions of --scheme {self.run.scheme} name no UAV; "
+                f"allowed with: {', '.join(ASSOCIATING_SCHEMES)}"
+            )
 
     @property
     def agent_ids(self) -> bool:

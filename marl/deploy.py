@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from marl.networks import AgentQNetwork, EntityQNetwork
+from marl.networks import MARGIN_CLIP, AgentQNetwork, EntityQNetwork
 
 
 def _sigmoid(x: np.ndarray) -> np.ndarray:
@@ -34,7 +34,7 @@ class NumpyEntityEncoder:
 
     def __init__(self, encoder) -> None:
         self.names, self.pooling = encoder.names, encoder.pooling
-        self.heads, self.embed = encoder.heads, encoder.embed
+        self.heads, self.embed, self.related = encoder.heads, encoder.embed, encoder.related
         self.index = {n: getattr(encoder, f"index_{n}").numpy() for n in self.names}
         self.own_index = encoder.own_index.numpy()
         self.own = NumpyLinear(encoder.own[0])
@@ -42,16 +42,25 @@ class NumpyEntityEncoder:
         self.query = {n: NumpyLinear(m) for n, m in encoder.query.items()}
         self.out = NumpyLinear(encoder.out)
 
+    def embed_tokens(self, x: np.ndarray, name: str) -> tuple[np.ndarray, np.ndarray]:
+        raw = x[self.index[name]]  # [n, f]
+        features = [raw, np.sqrt((raw[:, 1:3] ** 2).sum(-1, keepdims=True))]
+        if name in self.related:
+            others = x[self.index["uavs"]]
+            gap = np.sqrt(((raw[:, None, 1:3] - others[None, :, 1:3]) ** 2).sum(-1))
+            gap = np.where(others[None, :, 0] > 0, gap, np.inf).min(-1)
+            margin = np.clip(gap - features[1][:, 0], -MARGIN_CLIP, MARGIN_CLIP)
+            features.append(margin[:, None].astype(np.float32))
+        first, second = self.tokens[name]
+        token = second(np.maximum(first(np.concatenate(features, -1)), 0.0))
+        present = raw[:, 0] > 0
+        return token * present[:, None], present
+
     def __call__(self, x: np.ndarray) -> np.ndarray:
         own = np.maximum(self.own(x[self.own_index]), 0.0)
         parts = [own]
         for name in self.names:
-            raw = x[self.index[name]]  # [n, f]
-            distance = np.sqrt((raw[:, 1:3] ** 2).sum(-1, keepdims=True))
-            first, second = self.tokens[name]
-            token = second(np.maximum(first(np.concatenate([raw, distance], -1)), 0.0))
-            present = raw[:, 0] > 0
-            token = token * present[:, None]
+            token, present = self.embed_tokens(x, name)
             if self.pooling[name] == "ordered":
                 parts.append(token.reshape(-1))
                 continue
@@ -74,8 +83,11 @@ class NumpyAgent:
     one step at a time."""
 
     def __init__(self, net: AgentQNetwork) -> None:
+        self.per_uav = None
         if isinstance(net, EntityQNetwork):
             self.encode = NumpyEntityEncoder(net.encoder)
+            if net.per_uav is not None:
+                self.per_uav = (NumpyLinear(net.per_uav[0]), NumpyLinear(net.per_uav[2]))
         else:
             fc_in = NumpyLinear(net.fc_in)
             self.encode = lambda x: np.maximum(fc_in(x), 0.0)
@@ -97,7 +109,18 @@ class NumpyAgent:
         z = _sigmoid(gi[size : 2 * size] + gh[size : 2 * size])
         n = np.tanh(gi[2 * size :] + r * gh[2 * size :])
         h = (1.0 - z) * n + z * h
-        return self.fc_out(h), h
+        return self.head(h, obs), h
+
+    def head(self, h: np.ndarray, obs: np.ndarray) -> np.ndarray:
+        """`EntityQNetwork.head`: the FC head, or per UAV from its token (and no association
+        from the FC head)."""
+        if self.per_uav is None:
+            return self.fc_out(h)
+        token, _ = self.encode.embed_tokens(obs, "uavs")  # [U, e]
+        first, second = self.per_uav
+        paired = np.concatenate([np.broadcast_to(h, (len(token), len(h))), token], -1)
+        per_uav = second(np.maximum(first(paired), 0.0))
+        return np.concatenate([self.fc_out(h)[None], per_uav]).reshape(-1)
 
     def act(self, obs: np.ndarray, h: np.ndarray) -> tuple[int, np.ndarray]:
         """The greedy action of eq. (27) and the new hidden state."""

@@ -1,13 +1,14 @@
 """Distributed execution of a trained policy, scored by the env's plan evaluator.
 
-    python -m marl.evaluate (--checkpoint C | --local-rule) [--scenario S] [--episodes N]
-        [--seed K] [--json] [--save-plans DIR]
+    python -m marl.evaluate (--checkpoint C [--rule-for uav|user] | --local-rule)
+        [--scenario S] [--episodes N] [--seed K] [--json] [--save-plans DIR]
 
 Episode i is played on layout K + i of `env.layouts` (the layouts the solver and the
 comparison see; training never plays them). Each agent acts greedily on its own observation
 and GRU state (eq. (27)); each episode is recorded as a plan and scored by `env.evaluate_plan`.
 Decision latency is the median time of one agent's step (batch 1, one CPU thread) and of a
-whole team's slot (every agent's step, one after another).
+whole team's slot (every agent's step, one after another). `--rule-for` swaps one half of
+the team for the local rule: which agents of a learned policy lose against it.
 """
 
 from __future__ import annotations
@@ -29,6 +30,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="play the local rule (policies.local_rule, TAPC) instead of a checkpoint",
     )
     parser.add_argument(
+        "--rule-for",
+        choices=("uav", "user"),
+        help="with --checkpoint: the local rule plays these agents, the checkpoint the others",
+    )
+    parser.add_argument(
         "--scenario", default="scenarios/paper.yaml", help="scenario YAML (physics and scoring)"
     )
     parser.add_argument("--episodes", type=int, default=20, help="layouts to play, one each")
@@ -40,6 +46,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         raise ValueError(f"--episodes: must be >= 1, got {args.episodes}")
     if args.seed < 0:
         raise ValueError(f"--seed: must be >= 0, got {args.seed}")
+    if args.rule_for and args.local_rule:
+        raise ValueError("--rule-for: needs --checkpoint (the rule plays the other half)")
     # Imported after parsing: --help and argument errors answer without loading torch.
     from env import load_scenario
     from marl.execution import (
@@ -58,8 +66,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         report.update(summarize(results), checkpoint=None, algo="local_rule", scheme="tapc")
     else:
         policy = load_policy(args.checkpoint)
-        results = rollout_plans(policy, scenario, seeds)
-        report.update(summarize(results), checkpoint=args.checkpoint)
+        results = rollout_plans(policy, scenario, seeds, args.rule_for)
+        report.update(summarize(results), checkpoint=args.checkpoint, rule_for=args.rule_for)
         report.update(algo=policy.config.run.algo, scheme=policy.config.run.scheme)
         report["latency"] = decision_latency(policy, scenario)
     report["seeds"] = [seeds[0], seeds[-1]]
@@ -69,8 +77,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.json:
         print(json.dumps(report))
         return 0
+    swapped = f" with the rule for the {args.rule_for} agents" if args.rule_for else ""
     print(
-        f"{report['algo']}/{report['scheme']} on {report['episodes']} layouts (seeds "
+        f"{report['algo']}/{report['scheme']}{swapped} on {report['episodes']} layouts (seeds "
         f"{seeds[0]}-{seeds[-1]}): Gamma_f {report['fairness_weighted_gbit_mean']:.2f} "
         f"+- {report['fairness_weighted_gbit_std']:.2f} Gbit, total "
         f"{report['total_gbit_mean']:.2f} Gbit, final Jain {report['final_jain_mean']:.3f}, "

@@ -20,7 +20,7 @@ from marl.config import TrainConfig
 from marl.deploy import NumpyAgent
 from marl.inputs import AgentInputs, effective_inputs
 from marl.learner import build_agents
-from marl.rollout import Actor, RuleActor, Team, run_episodes
+from marl.rollout import Actor, RuleActor, SwappedTeam, Team, run_episodes
 
 
 @dataclasses.dataclass
@@ -44,7 +44,7 @@ def load_policy(path: str | Path) -> Policy:
         trained_on = from_dict(data["scenario"])
         env = UplinkEnv(trained_on, 1, config.run.scheme)
         inputs = AgentInputs(env, effective_inputs(config))
-        agents = build_agents(inputs, env.layout, config.learner.hidden, config.learner.agent)
+        agents = build_agents(inputs, env.layout, config.learner)
         agents.load_state_dict(data["agents"])
     agents.eval()
     team = Team(agents, inputs.inputs)
@@ -62,14 +62,17 @@ def check_compatible(policy: Policy, scenario: Scenario) -> None:
 
 
 def rollout_plans(
-    policy: Policy, scenario: Scenario, seeds: Sequence[int]
+    policy: Policy, scenario: Scenario, seeds: Sequence[int], rule_for: str | None = None
 ) -> list[tuple[Scenario, Plan, Metrics]]:
-    """Greedy episodes on the layouts of `seeds`; each (seed's scenario, plan, metrics)."""
+    """Greedy episodes on the layouts of `seeds`; each (seed's scenario, plan, metrics).
+    With `rule_for` ("uav" or "user") the local rule plays those agents (`SwappedTeam`)."""
     check_compatible(policy, scenario)
     # The policy observes with the sensing range it was trained with (e.g. full sensing);
     # the physics, and the scoring, are the scenario's.
     sensing = scenario.replace(sense_range=policy.trained_on.sense_range)
-    return play_layouts(policy.make_env(sensing, len(seeds)), policy.team, scenario, seeds)
+    env = policy.make_env(sensing, len(seeds))
+    team = policy.team if rule_for is None else SwappedTeam(env, policy.team, rule_for)
+    return play_layouts(env, team, scenario, seeds)
 
 
 def local_rule_plans(

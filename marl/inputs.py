@@ -3,9 +3,11 @@
 The env returns exactly the model's observations (`env.ObsLayout`); as in PyMARL's
 `BasicMAC._build_inputs`, the agent side appends its extras (`InputConfig`), in this order:
 UAV: observation, agent id (U), t/T, last move (one-hot), its memory of the GUs (per GU: seen
-once, last-seen relative x and y, slots since, average then); GU: observation, agent id (M),
-t/T. The mixer's state gets t/T appended when `time` is on. Everything here is what an agent
-holds on board: its index, the clock, its last move and what it saw before.
+once, last-seen relative x and y, slots since, average then), its coverage (the share of the
+area it has never had in sensing range, the nearest such spot's relative x and y); GU:
+observation, agent id (M), t/T. The mixer's state gets t/T appended when `time` is on.
+Everything here is what an agent holds on board: its index, the clock, its last move and what
+it saw before.
 `AgentInputs.layouts` names every segment of each input (`env.observations.VectorLayout`),
 so that networks reading entities (`marl.networks.EntityQNetwork`) take their slices from it.
 """
@@ -24,6 +26,10 @@ from marl.config import InputConfig, TrainConfig
 
 # The memory input's segments (`InputConfig.memory`), M values each.
 MEMORY_SEGMENTS = ("memory_known", "memory_dx", "memory_dy", "memory_age", "memory_average")
+# The coverage input's segments (`InputConfig.coverage`), one value each, and its map's cells
+# per side (100 m cells on the paper's 2000 m area: one move).
+COVERAGE_SEGMENTS = ("coverage_left", "coverage_dx", "coverage_dy")
+COVER_CELLS = 20
 
 
 def effective_inputs(config: TrainConfig) -> InputConfig:
@@ -44,6 +50,7 @@ class AgentInputs:
         ids, time = [("agent_id", u)] if inputs.agent_id else [], [("time", 1)] * inputs.time
         uav_extras = ids + time + [("last_move", self.moves)] * inputs.last_action
         uav_extras += [(name, m) for name in MEMORY_SEGMENTS] if inputs.memory else []
+        uav_extras += [(name, 1) for name in COVERAGE_SEGMENTS] if inputs.coverage else []
         user_extras = ([("agent_id", m)] if inputs.agent_id else []) + time
         self.layouts = {
             "uav": VectorLayout(self.layout.uav.segments + tuple(uav_extras)),
@@ -53,6 +60,8 @@ class AgentInputs:
         self.user_dim = self.layouts["user"].dim
         self.state_dim = env.state_dim + int(inputs.time)
         self.relative = s.area / s.sense_range if inputs.relative_scale == "sense" else None
+        centres = (torch.arange(COVER_CELLS, dtype=torch.float64) + 0.5) / COVER_CELLS
+        self.cells = torch.cartesian_prod(centres, centres)  # [C, 2], area units
         self.reset(env.num_envs)
 
     def reset(self, batch: int) -> None:
@@ -60,6 +69,7 @@ class AgentInputs:
         self.t = 0
         self.last_move = np.full((batch, self.scenario.num_uavs), -1)
         self.seen = None  # the GU memory input, from the first observation on
+        self.covered = None  # the coverage input's map, from the first observation on
 
     def played(self, uav_actions: torch.Tensor) -> None:
         """The moves the UAVs just made (their next input's last move)."""
@@ -88,6 +98,8 @@ class AgentInputs:
             uav.append(one_hot * (moved >= 0).unsqueeze(-1).to(opts["dtype"]))
         if inputs.memory:
             uav.append(self._remember(out.uav_obs))
+        if inputs.coverage:
+            uav.append(self._cover(out.uav_obs))
         obs = {"uav": torch.cat(uav, -1)}
         if n_user:
             obs["user"] = torch.cat(user, -1)
@@ -117,6 +129,23 @@ class AgentInputs:
         age = (self.t - seen["at"]) * known / s.horizon
         parts = (known, offset[..., 0], offset[..., 1], age, seen["average"] * known)
         return torch.cat(parts, -1)
+
+    def _cover(self, uav_obs: torch.Tensor) -> torch.Tensor:
+        """The coverage input of slot t: each UAV's map of the cells it has had within sensing
+        range, taken in now; the share of cells never sensed and the offset to the nearest
+        one (scaled as the observation's relative positions; zeros once all are sensed)."""
+        s = self.scenario
+        own = uav_obs[..., self.layout.uav["own_xy"]]  # [B, U, 2]
+        cells = self.cells.to(own)
+        offset = cells - own.unsqueeze(-2)  # [B, U, C, 2]
+        sq = offset.square().sum(-1)
+        near = sq <= (s.sense_range / s.area) ** 2
+        self.covered = near if self.covered is None else self.covered | near
+        left = ~self.covered
+        nearest = sq.masked_fill(self.covered, torch.inf).argmin(-1, keepdim=True)
+        to = offset.gather(-2, nearest.unsqueeze(-1).expand(*nearest.shape, 2)).squeeze(-2)
+        to = to * left.any(-1, keepdim=True) * (self.relative or 1.0)
+        return torch.cat([left.to(own.dtype).mean(-1, keepdim=True), to], -1)
 
     def _rescaled(self, obs: torch.Tensor, kind: str) -> torch.Tensor:
         if self.relative is None:

@@ -165,15 +165,21 @@ class ValueDecompositionLearner:
         return {"loss": float(loss.detach()), "grad_norm": float(grad_norm), **info}
 
 
-def build_agents(
-    inputs: AgentInputs, layout: ActionLayout, hidden: int, agent: str = "fc"
-) -> nn.ModuleDict:
+def build_agents(inputs: AgentInputs, layout: ActionLayout, config: LearnerConfig) -> nn.ModuleDict:
     """One Q-network per agent type present in the scheme (TC has no GU agents), sized for
     the agents' inputs: the paper's FC agent or the entity agent (`LearnerConfig.agent`)."""
     counts = {"uav": layout.num_uav_actions, "user": layout.num_user_actions}
     kinds = ("uav", "user") if layout.user_agents else ("uav",)
-    if agent == "entity":
-        nets = {k: EntityQNetwork(inputs.layouts[k], k, counts[k], hidden) for k in kinds}
-    else:
-        nets = {k: AgentQNetwork(inputs.layouts[k].dim, counts[k], hidden) for k in kinds}
+    if config.agent == "fc":
+        nets = {k: AgentQNetwork(inputs.layouts[k].dim, counts[k], config.hidden) for k in kinds}
+        return nn.ModuleDict(nets)
+    nets = {}
+    for k in kinds:
+        # A GU's actions per UAV: its power levels (TAPC) or one (FDMA-TAC); TPC names none.
+        levels = 0
+        if k == "user" and config.gu_head == "per_uav":
+            levels = counts[k] // (inputs.scenario.num_uavs + 1)
+        nets[k] = EntityQNetwork(
+            inputs.layouts[k], k, counts[k], config.hidden, config.token_relations, levels
+        )
     return nn.ModuleDict(nets)

@@ -36,10 +36,14 @@ class AgentQNetwork(nn.Module):
         """All-zero hidden state [1, batch, hidden] (Algorithm 1, line 5)."""
         return torch.zeros(1, batch, self.hidden, device=device)
 
+    def head(self, x: torch.Tensor, obs: torch.Tensor) -> torch.Tensor:
+        """Q-values [..., A] from the GRU's output x [..., hidden] (and the input obs)."""
+        return self.fc_out(x)
+
     def forward(self, obs: torch.Tensor, h: torch.Tensor | None = None):
         """obs [N, L, obs_dim] (N sequences of length L) -> (Q [N, L, A], h [1, N, hidden])."""
         x, h = self.gru(self.encode(obs), h)
-        return self.fc_out(x), h
+        return self.head(x, obs), h
 
     def step(self, obs: torch.Tensor, h: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """One decision: obs [N, obs_dim], h [1, N, hidden] -> (Q [N, A], new h)."""
@@ -59,6 +63,10 @@ ENTITY_GROUPS = {
     ),
     "user": (("uavs", ("uav_visible", "uav_dx", "uav_dy"), "ordered"),),
 }  # fmt: skip
+# The GU groups of a UAV's input that `relations` adds the other UAVs' margin to, and its
+# clip, in the input's units of relative position.
+RELATED_GROUPS = ("gus", "memory")
+MARGIN_CLIP = 2.0
 
 
 def entity_indices(layout, kind: str) -> tuple[list[tuple[str, torch.Tensor, str]], torch.Tensor]:
@@ -78,22 +86,37 @@ def entity_indices(layout, kind: str) -> tuple[list[tuple[str, torch.Tensor, str
 class EntityEncoder(nn.Module):
     """One step's input [..., D] -> embedding [..., hidden]: each entity a token (its features
     and its distance, by one MLP per group), sets pooled by attention whose query is the
-    agent's own features (plus a masked max), ordered groups concatenated."""
+    agent's own features (plus a masked max), ordered groups concatenated.
 
-    def __init__(self, layout, kind: str, hidden: int, embed: int = 32, heads: int = 2) -> None:
+    With `relations`, a UAV's GU tokens (seen and remembered) also hold how much nearer to
+    the GU the nearest other UAV in sight is than the agent itself (`gu_margin`)."""
+
+    def __init__(
+        self,
+        layout,
+        kind: str,
+        hidden: int,
+        embed: int = 32,
+        heads: int = 2,
+        relations: bool = False,
+    ) -> None:
         super().__init__()
         groups, own = entity_indices(layout, kind)
         self.names = [name for name, _, _ in groups]
         self.pooling = {name: pooling for name, _, pooling in groups}
         self.embed, self.heads = embed, heads
+        self.related = [n for n in RELATED_GROUPS if n in self.names] if relations else []
         for name, index, _ in groups:
             self.register_buffer(f"index_{name}", index, persistent=False)
         self.register_buffer("own_index", own, persistent=False)
         self.own = nn.Sequential(nn.Linear(len(own), embed), nn.ReLU())
+        extra = {name: 1 + (name in self.related) for name in self.names}
         self.tokens = nn.ModuleDict(
             {
                 name: nn.Sequential(
-                    nn.Linear(index.shape[1] + 1, embed), nn.ReLU(), nn.Linear(embed, embed)
+                    nn.Linear(index.shape[1] + extra[name], embed),
+                    nn.ReLU(),
+                    nn.Linear(embed, embed),
                 )
                 for name, index, _ in groups
             }
@@ -106,15 +129,22 @@ class EntityEncoder(nn.Module):
         )
         self.out = nn.Linear(width, hidden)
 
+    def embed_tokens(self, x: torch.Tensor, name: str) -> tuple[torch.Tensor, torch.Tensor]:
+        """(tokens [..., n, embed], zero where absent; present [..., n]) of one group."""
+        raw = x[..., getattr(self, f"index_{name}")]  # [..., n, f]
+        features = [raw, raw[..., 1:3].square().sum(-1, keepdim=True).sqrt()]
+        if name in self.related:
+            others = x[..., self.index_uavs]  # [..., U-1, 3]: visible, dx, dy
+            features.append(gu_margin(raw[..., 1:3], others[..., 1:3], others[..., 0] > 0))
+        token = self.tokens[name](torch.cat(features, -1))
+        present = raw[..., 0] > 0
+        return token * present.unsqueeze(-1), present
+
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         own = self.own(x[..., self.own_index])
         parts = [own]
         for name in self.names:
-            raw = x[..., getattr(self, f"index_{name}")]  # [..., n, f]
-            distance = raw[..., 1:3].square().sum(-1, keepdim=True).sqrt()
-            token = self.tokens[name](torch.cat([raw, distance], -1))  # [..., n, e]
-            present = raw[..., 0] > 0  # [..., n]
-            token = token * present.unsqueeze(-1)
+            token, present = self.embed_tokens(x, name)
             if self.pooling[name] == "ordered":
                 parts.append(token.flatten(-2))
                 continue
@@ -140,7 +170,48 @@ class EntityEncoder(nn.Module):
 class EntityQNetwork(AgentQNetwork):
     """Q^{xi}(o, .) with an entity encoder in place of the FC input layer: the other UAVs, the
     GUs and the remembered GUs of an agent's own input become tokens (`EntityEncoder`), then
-    the GRU and the FC head as in `AgentQNetwork`. One network per agent type, as eq. (20)."""
+    the GRU and the FC head as in `AgentQNetwork`. One network per agent type, as eq. (20).
 
-    def __init__(self, layout, kind: str, num_actions: int, hidden: int = 128) -> None:
-        super().__init__(layout.dim, num_actions, hidden, EntityEncoder(layout, kind, hidden))
+    With `per_uav_levels` (a GU whose action is (association, level), index a * levels +
+    level), the Q-values of associating with UAV u come from the GRU's output and UAV u's
+    token by one MLP shared across the UAVs, so that "the nearest UAV" is the same function
+    of every token; the FC head gives those of no association."""
+
+    def __init__(
+        self,
+        layout,
+        kind: str,
+        num_actions: int,
+        hidden: int = 128,
+        relations: bool = False,
+        per_uav_levels: int = 0,
+    ) -> None:
+        encoder = EntityEncoder(layout, kind, hidden, relations=relations)
+        head_actions = per_uav_levels or num_actions
+        super().__init__(layout.dim, head_actions, hidden, encoder)
+        self.num_actions = num_actions
+        self.per_uav = None
+        if per_uav_levels:
+            self.per_uav = nn.Sequential(
+                nn.Linear(hidden + encoder.embed, hidden),
+                nn.ReLU(),
+                nn.Linear(hidden, per_uav_levels),
+            )
+
+    def head(self, x: torch.Tensor, obs: torch.Tensor) -> torch.Tensor:
+        if self.per_uav is None:
+            return self.fc_out(x)
+        token, _ = self.encoder.embed_tokens(obs, "uavs")  # [..., U, embed]
+        paired = torch.cat([x.unsqueeze(-2).expand(*token.shape[:-1], -1), token], -1)
+        per_uav = self.per_uav(paired)  # [..., U, levels]
+        return torch.cat([self.fc_out(x).unsqueeze(-2), per_uav], -2).flatten(-2)
+
+
+def gu_margin(gu: torch.Tensor, uav: torch.Tensor, visible: torch.Tensor) -> torch.Tensor:
+    """gu [..., M, 2], uav [..., U-1, 2] relative positions, visible [..., U-1] ->
+    [..., M, 1]: distance from the nearest visible other UAV to each GU minus the agent's
+    own, clipped to [-MARGIN_CLIP, MARGIN_CLIP] (the clip with no other UAV in sight)."""
+    gap = (gu.unsqueeze(-2) - uav.unsqueeze(-3)).square().sum(-1).sqrt()  # [..., M, U-1]
+    gap = gap.masked_fill(~visible.unsqueeze(-2), torch.inf).amin(-1)
+    own = gu.square().sum(-1).sqrt()
+    return (gap - own).clamp(-MARGIN_CLIP, MARGIN_CLIP).unsqueeze(-1)

@@ -15,6 +15,7 @@ import torch
 from torch import nn
 
 from env import Split, UplinkEnv
+from env.observations import RELATIVE_SEGMENTS
 from marl.buffer import EpisodeBatch
 from marl.config import InputConfig
 from marl.inputs import AgentInputs
@@ -128,6 +129,47 @@ class RuleActor:
             user = torch.from_numpy(self.rule.user_actions(obs["user"].cpu().numpy()))
             actions["user"] = explore(user.to(device), avail["user"], epsilon, generator)
         return actions, {"uav": actions["uav"].cpu().numpy(), "memory": memory}
+
+
+class SwappedTeam:
+    """A learned team with the local rule playing one agent type in its place (the swap
+    test: which half of a learned policy loses against the rule). The rule reads each agent's
+    bare observation, recovered from the team's inputs (the leading segments, relative
+    positions scaled back to the observation's own)."""
+
+    def __init__(self, env: UplinkEnv, team: Team, rule_for: str) -> None:
+        if rule_for not in team.kinds:
+            raise ValueError(
+                f"--rule-for: the policy has no {rule_for!r} agents; it has {', '.join(team.kinds)}"
+            )
+        self.team, self.rule, self.rule_for = team, RuleActor(env), rule_for
+        self.inputs, self.kinds = team.inputs, team.kinds
+        self.layout = env.obs_layout
+        s = env.scenario
+        self.scale = s.area / s.sense_range if team.inputs.relative_scale == "sense" else 1.0
+
+    def initial_state(self, batch: int, counts: dict[str, int]) -> dict[str, Any]:
+        return {
+            "team": self.team.initial_state(batch, counts),
+            "rule": self.rule.initial_state(batch, counts),
+        }
+
+    def bare(self, x: torch.Tensor, kind: str) -> torch.Tensor:
+        """An agent's observation as the env gave it, from the team's input x [..., D]."""
+        lay = getattr(self.layout, kind)
+        x = x[..., : lay.dim].clone()
+        for name in RELATIVE_SEGMENTS[kind]:
+            x[..., lay[name]] /= self.scale
+        return x
+
+    def act(self, obs, avail, hidden, epsilon=0.0, generator=None):
+        learned, team_hidden = self.team.act(obs, avail, hidden["team"], epsilon, generator)
+        bare = {k: self.bare(x, k) for k, x in obs.items()}
+        ruled, rule_hidden = self.rule.act(bare, avail, hidden["rule"], epsilon, generator)
+        actions = {k: ruled[k] if k == self.rule_for else learned[k] for k in self.kinds}
+        # The rule's UAVs remember the move that was played.
+        rule_hidden["uav"] = actions["uav"].cpu().numpy()
+        return actions, {"team": team_hidden, "rule": rule_hidden}
 
 
 def run_episodes(

@@ -53,7 +53,7 @@ CSV_FIELDS = (
 
 def build_learner(config: TrainConfig, env: UplinkEnv, inputs: AgentInputs):
     """The algorithm's learner: the value-decomposition family with its mixer, or MADDPG."""
-    agents = build_agents(inputs, env.layout, config.learner.hidden, config.learner.agent)
+    agents = build_agents(inputs, env.layout, config.learner)
     if config.run.algo == "maddpg":
         counts = {"uav": env.num_uavs, "user": env.num_user_agents}
         return MADDPGLearner(

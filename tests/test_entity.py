@@ -21,10 +21,11 @@ from .conftest import run_module, small_config
 ENTITY_INPUTS = InputConfig(time=True, last_action=True, memory=True, relative_scale="sense")
 
 
-def entity_team(env, hidden=16, seed=0):
+def entity_team(env, hidden=16, seed=0, **learner):
     torch.manual_seed(seed)
     inputs = AgentInputs(env, ENTITY_INPUTS)
-    return Team(build_agents(inputs, env.layout, hidden, "entity"), ENTITY_INPUTS)
+    config = LearnerConfig(hidden, "entity", **learner)
+    return Team(build_agents(inputs, env.layout, config), ENTITY_INPUTS)
 
 
 def test_memory_keeps_the_last_sight_of_a_gu_gone_out_of_range(tiny):
@@ -63,6 +64,29 @@ def test_memory_keeps_the_last_sight_of_a_gu_gone_out_of_range(tiny):
     assert x[lay["memory_known"]][1] == 0 and x[lay["memory_dx"]][1] == 0
 
 
+def test_coverage_points_to_the_nearest_spot_never_sensed(tiny):
+    # A 600 m area has 30 m cells; a UAV in a corner with 100 m sensing covers the cells whose
+    # centres lie within 100 m, and the nearest one left is just beyond that.
+    s = tiny.replace(sense_range=100.0, uav_start=[[0.0, 0.0], [600.0, 600.0]])
+    env = UplinkEnv(s, dtype=torch.float64)
+    inputs = AgentInputs(env, InputConfig(coverage=True))
+    lay = inputs.layouts["uav"]
+    obs, _ = inputs.observe(env.reset(seed=0))
+    x = obs["uav"][0, 0]
+    centres = (np.arange(20) + 0.5) * 30.0
+    dist = np.hypot(*np.meshgrid(centres, centres, indexing="ij"))
+    assert float(x[lay["coverage_left"]][0]) == pytest.approx((dist > 100.0).mean())
+    offset = np.array([float(x[lay["coverage_dx"]][0]), float(x[lay["coverage_dy"]][0])])
+    assert np.hypot(*offset) * s.area == pytest.approx(dist[dist > 100.0].min())
+    # The map remembers: after flying away, the corner stays covered.
+    moves = torch.tensor([[0, 2]])
+    for _ in range(3):
+        inputs.played(moves)
+        obs, _ = inputs.observe(env.step(moves, torch.zeros(1, 3, dtype=torch.long)))
+    left = float(obs["uav"][0, 0, lay["coverage_left"]][0])
+    assert left < (dist > 100.0).mean()
+
+
 def test_entity_encoder_ignores_the_order_of_the_gus(tiny):
     env = UplinkEnv(tiny, num_envs=1, dtype=torch.float32)
     team = entity_team(env)
@@ -85,10 +109,18 @@ def test_entity_encoder_ignores_the_order_of_the_gus(tiny):
         assert not torch.allclose(encoder(x), encoder(moved), atol=1e-4)
 
 
-@pytest.mark.parametrize("scheme", ["tapc", "tc"])
-def test_numpy_executor_decides_like_the_entity_network(tiny, scheme):
+@pytest.mark.parametrize(
+    "scheme, learner",
+    [
+        ("tapc", {}),
+        ("tc", {}),
+        ("tapc", {"gu_head": "per_uav", "token_relations": True}),
+        ("fdma_tac", {"gu_head": "per_uav"}),
+    ],
+)
+def test_numpy_executor_decides_like_the_entity_network(tiny, scheme, learner):
     env = UplinkEnv(tiny, num_envs=1, scheme=scheme)
-    team = entity_team(env, hidden=24, seed=2)
+    team = entity_team(env, hidden=24, seed=2, **learner)
     batch = run_episodes(env, team, seed=5, epsilon=lambda t: 0.5)
     for kind, net in team.agents.items():
         agent = NumpyAgent(net)
@@ -98,6 +130,46 @@ def test_numpy_executor_decides_like_the_entity_network(tiny, scheme):
         for t in range(10):
             q, h = agent.step(batch.obs[kind][0, t, 0].numpy(), h)
             assert q == pytest.approx(q_seq[0, t].numpy(), abs=1e-5)
+
+
+@pytest.mark.parametrize("scheme", ["tapc", "fdma_tac"])
+def test_per_uav_head_values_each_association_by_its_uav(tiny, scheme):
+    # Swapping two UAVs in a GU's input swaps the Q-values of associating with them (the
+    # same weights value every UAV's token) and leaves those of no association alone.
+    env = UplinkEnv(tiny.replace(num_uavs=3), num_envs=1, scheme=scheme)
+    net = entity_team(env, hidden=16, seed=1, gu_head="per_uav").agents["user"]
+    inputs = AgentInputs(env, ENTITY_INPUTS)
+    lay = inputs.layouts["user"]
+    x, _ = inputs.observe(env.reset(seed=2))
+    x = x["user"][0].clone()  # [M, D]
+    x[:, lay["uav_visible"]] = 1.0
+    swapped = x.clone()
+    for name in ("uav_visible", "uav_dx", "uav_dy"):
+        columns = x[:, lay[name]]
+        swapped[:, lay[name]] = columns[:, [1, 0, 2]]
+    levels = env.layout.num_user_actions // 4
+    # The GRU's input changes too (the ordered tokens), so the head is compared on one h.
+    h = torch.randn(len(x), 16)
+    with torch.no_grad():
+        head = net.head(h, x).view(-1, 4, levels)
+        head_swapped = net.head(h, swapped).view(-1, 4, levels)
+    assert torch.allclose(head_swapped[:, [0, 2, 1, 3]], head, atol=1e-6)
+    assert not torch.allclose(head[:, 1], head[:, 2], atol=1e-4)
+
+
+def test_token_relations_give_each_gu_the_margin_of_the_nearest_other_uav():
+    from marl.networks import MARGIN_CLIP, gu_margin
+
+    gu = torch.tensor([[[1.0, 0.0], [0.0, 0.5], [0.0, -3.0]]])  # [1, M=3, 2], own UAV at 0
+    uav = torch.tensor([[[1.0, 0.5], [5.0, 5.0]]])  # [1, 2, 2]
+    visible = torch.tensor([[True, False]])
+    margin = gu_margin(gu, uav, visible)[0, :, 0]
+    # GU 1: the visible UAV is 0.5 away, the agent 1.0: margin -0.5 (another UAV is nearer).
+    # GU 2: 1.0 against 0.5: +0.5. GU 3: 3.64 against 3: +0.64. The far UAV is out of sight.
+    expected = [0.5 - 1.0, 1.0 - 0.5, (1.0 + 3.5**2) ** 0.5 - 3.0]
+    assert margin.tolist() == pytest.approx(expected, abs=1e-6)
+    none_in_sight = gu_margin(gu, uav, torch.tensor([[False, False]]))[0, :, 0]
+    assert none_in_sight.tolist() == [MARGIN_CLIP] * 3
 
 
 def test_entity_execution_is_decentralized(tiny):
@@ -235,6 +307,12 @@ def test_entity_training_keeps_the_best_snapshot_and_it_loads(tmp_path):
         (("--burn-in-slots", 5), "--burn-in-slots: needs --chunk-slots > 0"),
         (("--agent", "attention"), "--agent: unknown value 'attention'; allowed: fc, entity"),
         (("--target-tau", 2), "--target-tau: must be in [0, 1], got 2.0"),
+        (("--gu-head", "per_uav"), "--gu-head and --token-relations: need --agent entity"),
+        (
+            ("--agent", "entity", "--gu-head", "per_uav", "--scheme", "tpc"),
+            "--gu-head per_uav: the GU actions of --scheme tpc name no UAV",
+        ),
+        (("--agent", "entity", "--gu-head", "pointer"), "--gu-head: unknown value 'pointer'"),
     ],
 )
 def test_bad_learning_options_are_one_line_and_leave_no_run(tmp_path, args, message):
@@ -257,3 +335,46 @@ def test_a_config_from_before_the_advice_was_removed_loads_only_without_it():
     data["inputs"]["rule_advice"] = True
     with pytest.raises(ValueError, match="--input-rule-advice was removed"):
         TrainConfig.from_dict(data)
+
+
+@pytest.mark.parametrize("rule_for", ["uav", "user"])
+def test_swapped_team_plays_the_rule_for_one_half_and_the_network_for_the_other(tiny, rule_for):
+    from marl.rollout import RuleActor, SwappedTeam
+
+    env = UplinkEnv(tiny, num_envs=3)
+    team = entity_team(env, gu_head="per_uav", token_relations=True)
+    swapped = SwappedTeam(env, team, rule_for)
+    batch = run_episodes(env, swapped, seed=4)
+    # Replaying the recorded inputs: the rule's half made exactly the rule's decisions on
+    # the bare observations, the other half the network's greedy ones.
+    rule, counts = RuleActor(env), {"uav": 2, "user": 3}
+    rule_hidden, team_hidden = rule.initial_state(3, counts), team.initial_state(3, counts)
+    for t in range(tiny.horizon):
+        obs = {k: batch.obs[k][:, t] for k in team.kinds}
+        avail = {k: batch.avail[k][:, t] for k in team.kinds}
+        bare = {k: swapped.bare(x, k) for k, x in obs.items()}
+        ruled, rule_hidden = rule.act(bare, avail, rule_hidden)
+        learned, team_hidden = team.act(obs, avail, team_hidden)
+        rule_hidden["uav"] = batch.actions["uav"][:, t].numpy()
+        for kind in team.kinds:
+            expected = ruled[kind] if kind == rule_for else learned[kind]
+            assert torch.equal(batch.actions[kind][:, t], expected), (t, kind)
+    # The bare observation is the env's own: relative positions back in area units.
+    out = env.reset(seed=4)
+    inputs = AgentInputs(env, ENTITY_INPUTS)
+    obs, _ = inputs.observe(out)
+    assert torch.allclose(swapped.bare(obs["uav"], "uav"), out.uav_obs, atol=1e-6)
+    assert torch.allclose(swapped.bare(obs["user"], "user"), out.user_obs, atol=1e-6)
+
+
+def test_rule_for_a_missing_half_is_one_line(tmp_path):
+    cfg = small_config(tmp_path, scheme="tc", episodes=4)
+    Trainer(cfg).run()
+    checkpoint = tmp_path / "run" / "checkpoint.pt"
+    result = run_module(
+        "marl.evaluate", "--checkpoint", checkpoint, "--scenario", "scenarios/tiny.yaml",
+        "--rule-for", "user",
+    )  # fmt: skip
+    assert result.returncode == 2
+    assert "--rule-for: the policy has no 'user' agents; it has uav" in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1

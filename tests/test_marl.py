@@ -55,7 +55,7 @@ def test_mixer_is_monotone_in_every_agent_q():
 
 
 def agents_for(env, hidden=16):
-    return build_agents(AgentInputs(env, InputConfig()), env.layout, hidden)
+    return build_agents(AgentInputs(env, InputConfig()), env.layout, LearnerConfig(hidden))
 
 
 def test_hc_qmix_has_one_mixer_and_per_group_qmix_two(tiny):
