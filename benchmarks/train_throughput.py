@@ -4,9 +4,11 @@ updates on whole episodes (the paper's) against windows with burn-in (`--chunk-s
 `--burn-in-slots`: truncated backpropagation through time). Prints one JSON object.
 
     python benchmarks/train_throughput.py [--scenario scenarios/paper.yaml] [--hidden 128]
-        [--chunk-slots 30] [--burn-in-slots 10] [--agent fc|entity]
+        [--chunk-slots 30] [--burn-in-slots 10] [--agent fc|entity] [--gu-head flat|per_uav]
+        [--token-relations] [--input-coverage]
 
-`--agent entity` measures the entity agent with the inputs it reads (GU memory, last move).
+`--agent entity` measures the entity agent with the inputs it reads (GU memory, last move),
+with its options as `marl.train` takes them.
 """
 
 from __future__ import annotations
@@ -72,10 +74,14 @@ def main() -> None:
     parser.add_argument("--chunk-slots", type=int, default=30)
     parser.add_argument("--burn-in-slots", type=int, default=10)
     parser.add_argument("--agent", choices=("fc", "entity"), default="fc")
+    parser.add_argument("--gu-head", choices=("flat", "per_uav"), default="flat")
+    parser.add_argument("--token-relations", action="store_true")
+    parser.add_argument("--input-coverage", action="store_true")
     args = parser.parse_args()
     agent = {"agent": args.agent}
     if args.agent == "entity":
-        agent.update(memory=True, last_action=True)
+        agent.update(memory=True, last_action=True, gu_head=args.gu_head)
+        agent.update(token_relations=args.token_relations, coverage=args.input_coverage)
     result: dict = {"threads": torch.get_num_threads(), "hidden": args.hidden, **agent}
     for k in (1, 32):
         rate = collection(args.scenario, k, args.hidden, **agent)
