@@ -33,8 +33,8 @@ FIGURES = {
     ],
     "3b": [("hc_qmix", "tapc"), ("hc_qmix", "tpc"), ("hc_qmix", "tc"), ("hc_qmix", "fdma_tac")],
 }
-# The settings of the paper-method HC-QMIX policies (checkpoints/README.md: the `_fc` ones and
-# the other schemes), used for every method: the curves compare the algorithms.
+# The settings of the paper-method HC-QMIX policies (checkpoints/README.md: the `_fc` ones),
+# used for every method: the curves compare the algorithms on the paper's agent.
 # MADDPG has no TD(lambda) targets: it gets the rest.
 TRAIN_OPTIONS = [
     "--num-envs", "8", "--hidden", "64", "--input-time", "--updates-per-collection", "4",
