@@ -56,11 +56,13 @@ class NumpyEntityEncoder:
         present = raw[:, 0] > 0
         return token * present[:, None], present
 
-    def __call__(self, x: np.ndarray) -> np.ndarray:
+    def __call__(self, x: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """(embedding [hidden], each group's tokens [n, embed]), as `EntityEncoder.encode`."""
         own = np.maximum(self.own(x[self.own_index]), 0.0)
-        parts = [own]
+        parts, tokens = [own], {}
         for name in self.names:
             token, present = self.embed_tokens(x, name)
+            tokens[name] = token
             if self.pooling[name] == "ordered":
                 parts.append(token.reshape(-1))
                 continue
@@ -75,7 +77,7 @@ class NumpyEntityEncoder:
             weights /= weights.sum(0)
             parts.append((weights[..., None] * k).sum(0).reshape(-1))
             parts.append(token[present].max(0))
-        return np.maximum(self.out(np.concatenate(parts)), 0.0)
+        return np.maximum(self.out(np.concatenate(parts)), 0.0), tokens
 
 
 class NumpyAgent:
@@ -90,7 +92,7 @@ class NumpyAgent:
                 self.per_uav = (NumpyLinear(net.per_uav[0]), NumpyLinear(net.per_uav[2]))
         else:
             fc_in = NumpyLinear(net.fc_in)
-            self.encode = lambda x: np.maximum(fc_in(x), 0.0)
+            self.encode = lambda x: (np.maximum(fc_in(x), 0.0), {})
         self.w_ih, self.b_ih = _arr(net.gru.weight_ih_l0).T.copy(), _arr(net.gru.bias_ih_l0)
         self.w_hh, self.b_hh = _arr(net.gru.weight_hh_l0).T.copy(), _arr(net.gru.bias_hh_l0)
         self.fc_out = NumpyLinear(net.fc_out)
@@ -101,7 +103,7 @@ class NumpyAgent:
 
     def step(self, obs: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(Q-values [A], new hidden [H]) for one observation [D] and hidden state [H]."""
-        x = self.encode(obs)
+        x, tokens = self.encode(obs)
         gi = x @ self.w_ih + self.b_ih
         gh = h @ self.w_hh + self.b_hh
         size = self.hidden
@@ -109,14 +111,14 @@ class NumpyAgent:
         z = _sigmoid(gi[size : 2 * size] + gh[size : 2 * size])
         n = np.tanh(gi[2 * size :] + r * gh[2 * size :])
         h = (1.0 - z) * n + z * h
-        return self.head(h, obs), h
+        return self.head(h, tokens), h
 
-    def head(self, h: np.ndarray, obs: np.ndarray) -> np.ndarray:
+    def head(self, h: np.ndarray, tokens: dict[str, np.ndarray]) -> np.ndarray:
         """`EntityQNetwork.head`: the FC head, or per UAV from its token (and no association
         from the FC head)."""
         if self.per_uav is None:
             return self.fc_out(h)
-        token, _ = self.encode.embed_tokens(obs, "uavs")  # [U, e]
+        token = tokens["uavs"]  # [U, e]
         first, second = self.per_uav
         paired = np.concatenate([np.broadcast_to(h, (len(token), len(h))), token], -1)
         per_uav = second(np.maximum(first(paired), 0.0))

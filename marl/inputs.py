@@ -147,6 +147,16 @@ class AgentInputs:
         to = to * left.any(-1, keepdim=True) * (self.relative or 1.0)
         return torch.cat([left.to(own.dtype).mean(-1, keepdim=True), to], -1)
 
+    def bare(self, x: torch.Tensor, kind: str) -> torch.Tensor:
+        """An agent's observation as the env gave it, from its input x [..., D] (the leading
+        segments, relative positions scaled back): the inverse of `_rescaled`."""
+        lay = getattr(self.layout, kind)
+        x = x[..., : lay.dim].clone()
+        if self.relative is not None:
+            for name in RELATIVE_SEGMENTS[kind]:
+                x[..., lay[name]] /= self.relative
+        return x
+
     def _rescaled(self, obs: torch.Tensor, kind: str) -> torch.Tensor:
         if self.relative is None:
             return obs

@@ -36,14 +36,10 @@ class AgentQNetwork(nn.Module):
         """All-zero hidden state [1, batch, hidden] (Algorithm 1, line 5)."""
         return torch.zeros(1, batch, self.hidden, device=device)
 
-    def head(self, x: torch.Tensor, obs: torch.Tensor) -> torch.Tensor:
-        """Q-values [..., A] from the GRU's output x [..., hidden] (and the input obs)."""
-        return self.fc_out(x)
-
     def forward(self, obs: torch.Tensor, h: torch.Tensor | None = None):
         """obs [N, L, obs_dim] (N sequences of length L) -> (Q [N, L, A], h [1, N, hidden])."""
         x, h = self.gru(self.encode(obs), h)
-        return self.head(x, obs), h
+        return self.fc_out(x), h
 
     def step(self, obs: torch.Tensor, h: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """One decision: obs [N, obs_dim], h [1, N, hidden] -> (Q [N, A], new h)."""
@@ -141,15 +137,20 @@ class EntityEncoder(nn.Module):
         return token * present.unsqueeze(-1), present
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.encode(x)[0]
+
+    def encode(self, x: torch.Tensor) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """(embedding [..., hidden], each group's tokens [..., n, embed]) of input x [..., D]."""
         own = self.own(x[..., self.own_index])
-        parts = [own]
+        parts, tokens = [own], {}
         for name in self.names:
             token, present = self.embed_tokens(x, name)
+            tokens[name] = token
             if self.pooling[name] == "ordered":
                 parts.append(token.flatten(-2))
                 continue
             parts.extend(self._attend(self.query[name](own), token, present))
-        return torch.relu(self.out(torch.cat(parts, -1)))
+        return torch.relu(self.out(torch.cat(parts, -1))), tokens
 
     def _attend(self, query: torch.Tensor, token: torch.Tensor, present: torch.Tensor):
         """Multi-head attention over the present tokens (keys = values = tokens) and their max;
@@ -198,10 +199,16 @@ class EntityQNetwork(AgentQNetwork):
                 nn.Linear(hidden, per_uav_levels),
             )
 
-    def head(self, x: torch.Tensor, obs: torch.Tensor) -> torch.Tensor:
+    def forward(self, obs: torch.Tensor, h: torch.Tensor | None = None):
+        embedding, tokens = self.encoder.encode(obs)
+        x, h = self.gru(embedding, h)
+        return self.head(x, tokens), h
+
+    def head(self, x: torch.Tensor, tokens: dict[str, torch.Tensor]) -> torch.Tensor:
+        """Q-values [..., A] from the GRU's output x [..., hidden] and the encoder's tokens."""
         if self.per_uav is None:
             return self.fc_out(x)
-        token, _ = self.encoder.embed_tokens(obs, "uavs")  # [..., U, embed]
+        token = tokens["uavs"]  # [..., U, embed], the GU's UAVs in order
         paired = torch.cat([x.unsqueeze(-2).expand(*token.shape[:-1], -1), token], -1)
         per_uav = self.per_uav(paired)  # [..., U, levels]
         return torch.cat([self.fc_out(x).unsqueeze(-2), per_uav], -2).flatten(-2)

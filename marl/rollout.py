@@ -15,7 +15,6 @@ import torch
 from torch import nn
 
 from env import Split, UplinkEnv
-from env.observations import RELATIVE_SEGMENTS
 from marl.buffer import EpisodeBatch
 from marl.config import InputConfig
 from marl.inputs import AgentInputs
@@ -134,8 +133,7 @@ class RuleActor:
 class SwappedTeam:
     """A learned team with the local rule playing one agent type in its place (the swap
     test: which half of a learned policy loses against the rule). The rule reads each agent's
-    bare observation, recovered from the team's inputs (the leading segments, relative
-    positions scaled back to the observation's own)."""
+    bare observation, recovered from the team's inputs (`AgentInputs.bare`)."""
 
     def __init__(self, env: UplinkEnv, team: Team, rule_for: str) -> None:
         if rule_for not in team.kinds:
@@ -144,23 +142,13 @@ class SwappedTeam:
             )
         self.team, self.rule, self.rule_for = team, RuleActor(env), rule_for
         self.inputs, self.kinds = team.inputs, team.kinds
-        self.layout = env.obs_layout
-        s = env.scenario
-        self.scale = s.area / s.sense_range if team.inputs.relative_scale == "sense" else 1.0
+        self.bare = AgentInputs(env, team.inputs).bare
 
     def initial_state(self, batch: int, counts: dict[str, int]) -> dict[str, Any]:
         return {
             "team": self.team.initial_state(batch, counts),
             "rule": self.rule.initial_state(batch, counts),
         }
-
-    def bare(self, x: torch.Tensor, kind: str) -> torch.Tensor:
-        """An agent's observation as the env gave it, from the team's input x [..., D]."""
-        lay = getattr(self.layout, kind)
-        x = x[..., : lay.dim].clone()
-        for name in RELATIVE_SEGMENTS[kind]:
-            x[..., lay[name]] /= self.scale
-        return x
 
     def act(self, obs, avail, hidden, epsilon=0.0, generator=None):
         learned, team_hidden = self.team.act(obs, avail, hidden["team"], epsilon, generator)

@@ -151,8 +151,8 @@ def test_per_uav_head_values_each_association_by_its_uav(tiny, scheme):
     # The GRU's input changes too (the ordered tokens), so the head is compared on one h.
     h = torch.randn(len(x), 16)
     with torch.no_grad():
-        head = net.head(h, x).view(-1, 4, levels)
-        head_swapped = net.head(h, swapped).view(-1, 4, levels)
+        head = net.head(h, net.encoder.encode(x)[1]).view(-1, 4, levels)
+        head_swapped = net.head(h, net.encoder.encode(swapped)[1]).view(-1, 4, levels)
     assert torch.allclose(head_swapped[:, [0, 2, 1, 3]], head, atol=1e-6)
     assert not torch.allclose(head[:, 1], head[:, 2], atol=1e-4)
 
