@@ -139,6 +139,11 @@ class LearnerConfig:
     target_tau: float = 0.0
     """0 = copy the online networks to the targets every --target-update-episodes; > 0 =
     Polyak-average them by this much after every update (value-decomposition family)"""
+    lr_anneal_slots: int = 0
+    """0 = a constant --lr; > 0 = the learning rate falls linearly from --lr to --lr-end over
+    this many collected slots, then stays there (value-decomposition family)"""
+    lr_end: float = 1e-4
+    """the learning rate after --lr-anneal-slots"""
 
     def validate(self, algo: str) -> None:
         _at_least_one(self, ("hidden", "buffer_episodes", "batch_episodes"))
@@ -165,6 +170,10 @@ class LearnerConfig:
             raise ValueError("--chunk-slots and --burn-in-slots: must be >= 0")
         if self.burn_in_slots and not self.chunk_slots:
             raise ValueError("--burn-in-slots: needs --chunk-slots > 0")
+        if self.lr_anneal_slots < 0:
+            raise ValueError(f"--lr-anneal-slots: must be >= 0, got {self.lr_anneal_slots}")
+        if self.lr_anneal_slots and not 0 < self.lr_end <= self.lr:
+            raise ValueError(f"--lr-end: must be in (0, --lr = {self.lr}], got {self.lr_end}")
         if not 0.0 <= self.target_tau <= 1.0:
             raise ValueError(f"--target-tau: must be in [0, 1], got {self.target_tau}")
         ignored = {
@@ -176,6 +185,8 @@ class LearnerConfig:
                 "chunk_slots",
                 "burn_in_slots",
                 "target_tau",
+                "lr_anneal_slots",
+                "lr_end",
             ),
             "vdn": ("mixer_embed", "hypernet_embed"),
             "idqn": ("mixer_embed", "hypernet_embed"),

@@ -82,6 +82,10 @@ class ValueDecompositionLearner:
         self.target_agents.load_state_dict(self.agents.state_dict())
         self.target_mixer.load_state_dict(self.mixer.state_dict())
 
+    def set_learning_rate(self, lr: float) -> None:
+        for group in self.optimizer.param_groups:
+            group["lr"] = lr
+
     @torch.no_grad()
     def soft_update_targets(self, tau: float) -> None:
         """Polyak averaging: target <- (1 - tau) target + tau online, after every update."""

@@ -109,6 +109,12 @@ class Trainer:
         frac = min(slots / max(learn.epsilon_anneal_slots, 1), 1.0)
         return learn.epsilon_start + frac * (learn.epsilon_end - learn.epsilon_start)
 
+    def learning_rate(self, slots: int) -> float:
+        """The Adam step size after `slots` collected slots (--lr-anneal-slots > 0)."""
+        learn = self.config.learner
+        frac = min(slots / learn.lr_anneal_slots, 1.0)
+        return learn.lr + frac * (learn.lr_end - learn.lr)
+
     # ----------------------------------------------------------------- checkpoints
     def state_dict(self) -> dict[str, Any]:
         return {
@@ -252,6 +258,8 @@ class Trainer:
                 train_value = self.collect()
                 info = {"loss": math.nan}
                 if self.buffer.size >= learn.batch_episodes:
+                    if learn.lr_anneal_slots:
+                        self.learner.set_learning_rate(self.learning_rate(self.counters["slots"]))
                     for _ in range(learn.updates_per_collection):
                         info = self.learner.train_step(self.sample().to(run.device))
                 episodes = self.counters["episodes"]

@@ -276,6 +276,19 @@ def test_polyak_targets_move_by_tau(tiny):
         assert torch.allclose(new, old + 0.25 * (online - old))
 
 
+def test_the_learning_rate_falls_linearly_to_lr_end_over_the_anneal(tmp_path):
+    # tiny.yaml: 4 envs x 20 slots = 80 slots per collection; the anneal ends at 300.
+    cfg = small_config(tmp_path, lr=1e-3, lr_anneal_slots=300, lr_end=2e-4, episodes=8)
+    trainer = Trainer(cfg)
+    assert [trainer.learning_rate(s) for s in (0, 150, 300, 900)] == pytest.approx(
+        [1e-3, 6e-4, 2e-4, 2e-4]
+    )
+    trainer.run()
+    # Two collections: the last updates ran at the rate of the 160 slots collected by then.
+    lr = load_checkpoint(tmp_path / "run" / "checkpoint.pt")["optimizer"]["param_groups"][0]["lr"]
+    assert lr == pytest.approx(trainer.learning_rate(160)) and lr < 1e-3
+
+
 def test_entity_training_keeps_the_best_snapshot_and_it_loads(tmp_path):
     cfg = small_config(
         tmp_path,
@@ -307,6 +320,7 @@ def test_entity_training_keeps_the_best_snapshot_and_it_loads(tmp_path):
         (("--burn-in-slots", 5), "--burn-in-slots: needs --chunk-slots > 0"),
         (("--agent", "attention"), "--agent: unknown value 'attention'; allowed: fc, entity"),
         (("--target-tau", 2), "--target-tau: must be in [0, 1], got 2.0"),
+        (("--lr-anneal-slots", 10, "--lr-end", 1), "--lr-end: must be in (0, --lr = 0.0005]"),
         (("--gu-head", "per_uav"), "--gu-head and --token-relations: need --agent entity"),
         (
             ("--agent", "entity", "--gu-head", "per_uav", "--scheme", "tpc"),
