@@ -64,6 +64,12 @@ def build_learner(config: TrainConfig, env: UplinkEnv, inputs: AgentInputs):
     return ValueDecompositionLearner(agents, mixer, config.learner)
 
 
+def linear(start: float, end: float, slots: int, over: int) -> float:
+    """A schedule by collected slots: from start to end linearly over `over` slots, then end."""
+    frac = min(slots / max(over, 1), 1.0)
+    return start + frac * (end - start)
+
+
 class Trainer:
     """Collects episodes with epsilon-greedy local policies, learns from the episode buffer."""
 
@@ -106,14 +112,12 @@ class Trainer:
     # ----------------------------------------------------------------- schedule
     def epsilon(self, slots: int) -> float:
         learn = self.config.learner
-        frac = min(slots / max(learn.epsilon_anneal_slots, 1), 1.0)
-        return learn.epsilon_start + frac * (learn.epsilon_end - learn.epsilon_start)
+        return linear(learn.epsilon_start, learn.epsilon_end, slots, learn.epsilon_anneal_slots)
 
     def learning_rate(self, slots: int) -> float:
         """The Adam step size after `slots` collected slots (--lr-anneal-slots > 0)."""
         learn = self.config.learner
-        frac = min(slots / learn.lr_anneal_slots, 1.0)
-        return learn.lr + frac * (learn.lr_end - learn.lr)
+        return linear(learn.lr, learn.lr_end, slots, learn.lr_anneal_slots)
 
     # ----------------------------------------------------------------- checkpoints
     def state_dict(self) -> dict[str, Any]:
