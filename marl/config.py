@@ -215,6 +215,12 @@ class InputConfig:
     """append each UAV's memory of the GUs it has seen (per GU: seen once, last-seen position
     relative to its own now, slots since / T, average at that sight): what it saw before and
     now cannot see, held on board like its GRU state"""
+    forecast: bool = False
+    """with --input-memory, append per GU the average it would have now had nobody served it
+    since the last sight (the average then x the slot then / the slot now)"""
+    uav_memory: bool = False
+    """append each UAV's memory of the other UAVs (per other UAV: met once, last-seen position
+    relative to its own now, slots since / T): where the others were serving"""
     coverage: bool = False
     """append each UAV's coverage of the area (the share of the cells of a 20 x 20 map it has
     never had in sensing range, the relative position of the nearest one): where it has
@@ -224,6 +230,8 @@ class InputConfig:
     range (in [-1, 1])"""
 
     def validate(self) -> None:
+        if self.forecast and not self.memory:
+            raise ValueError("--input-forecast: needs --input-memory")
         if self.relative_scale not in RELATIVE_SCALES:
             raise ValueError(
                 f"--input-relative-scale: unknown value {self.relative_scale!r}; "

@@ -3,8 +3,10 @@
 The env returns exactly the model's observations (`env.ObsLayout`); as in PyMARL's
 `BasicMAC._build_inputs`, the agent side appends its extras (`InputConfig`), in this order:
 UAV: observation, agent id (U), t/T, last move (one-hot), its memory of the GUs (per GU: seen
-once, last-seen relative x and y, slots since, average then), its coverage (the share of the
-area it has never had in sensing range, the nearest such spot's relative x and y); GU:
+once, last-seen relative x and y, slots since, average then; optionally the average's
+forecast), its coverage (the share of the area it has never had in sensing range, the nearest
+such spot's relative x and y), its memory of the other UAVs (met once, last-seen relative x
+and y, slots since); GU:
 observation, agent id (M), t/T. The mixer's state gets t/T appended when `time` is on.
 Everything here is what an agent holds on board: its index, the clock, its last move and what
 it saw before.
@@ -26,6 +28,10 @@ from marl.config import InputConfig, TrainConfig
 
 # The memory input's segments (`InputConfig.memory`), M values each.
 MEMORY_SEGMENTS = ("memory_known", "memory_dx", "memory_dy", "memory_age", "memory_average")
+# The memory's forecast (`InputConfig.forecast`), M values.
+FORECAST_SEGMENT = "memory_forecast"
+# The memory of the other UAVs (`InputConfig.uav_memory`), U - 1 values each (cyclic order).
+UAV_MEMORY_SEGMENTS = ("uav_memory_known", "uav_memory_dx", "uav_memory_dy", "uav_memory_age")
 # The coverage input's segments (`InputConfig.coverage`), one value each, and its map's cells
 # per side (100 m cells on the paper's 2000 m area: one move).
 COVERAGE_SEGMENTS = ("coverage_left", "coverage_dx", "coverage_dy")
@@ -50,7 +56,9 @@ class AgentInputs:
         ids, time = [("agent_id", u)] if inputs.agent_id else [], [("time", 1)] * inputs.time
         uav_extras = ids + time + [("last_move", self.moves)] * inputs.last_action
         uav_extras += [(name, m) for name in MEMORY_SEGMENTS] if inputs.memory else []
+        uav_extras += [(FORECAST_SEGMENT, m)] if inputs.forecast else []
         uav_extras += [(name, 1) for name in COVERAGE_SEGMENTS] if inputs.coverage else []
+        uav_extras += [(name, u - 1) for name in UAV_MEMORY_SEGMENTS] if inputs.uav_memory else []
         user_extras = ([("agent_id", m)] if inputs.agent_id else []) + time
         self.layouts = {
             "uav": VectorLayout(self.layout.uav.segments + tuple(uav_extras)),
@@ -69,6 +77,7 @@ class AgentInputs:
         self.t = 0
         self.last_move = np.full((batch, self.scenario.num_uavs), -1)
         self.seen = None  # the GU memory input, from the first observation on
+        self.met = None  # the UAV memory input, from the first observation on
         self.covered = None  # the coverage input's map, from the first observation on
 
     def played(self, uav_actions: torch.Tensor) -> None:
@@ -100,6 +109,8 @@ class AgentInputs:
             uav.append(self._remember(out.uav_obs))
         if inputs.coverage:
             uav.append(self._cover(out.uav_obs))
+        if inputs.uav_memory:
+            uav.append(self._remember_uavs(out.uav_obs))
         obs = {"uav": torch.cat(uav, -1)}
         if n_user:
             obs["user"] = torch.cat(user, -1)
@@ -127,8 +138,31 @@ class AgentInputs:
         known = seen["known"].to(average.dtype)
         offset = (seen["xy"] - own) * known.unsqueeze(-1) * (self.relative or 1.0)
         age = (self.t - seen["at"]) * known / s.horizon
-        parts = (known, offset[..., 0], offset[..., 1], age, seen["average"] * known)
+        parts = [known, offset[..., 0], offset[..., 1], age, seen["average"] * known]
+        if self.inputs.forecast:
+            # Unserved since the sight, its cumulative throughput stays, so its average falls
+            # as 1/t (`env.physics.running_average`); 0 before the first slot.
+            parts.append(seen["average"] * known * seen["at"] / max(self.t, 1))
         return torch.cat(parts, -1)
+
+    def _remember_uavs(self, uav_obs: torch.Tensor) -> torch.Tensor:
+        """The UAV memory input of slot t: each UAV's last sight of each other UAV, taken in
+        now. Per other UAV: met at least once, where it was seen relative to where the UAV is
+        now (scaled as the observation's relative positions), slots since then / T."""
+        lay = self.layout.uav
+        visible = uav_obs[..., lay["uav_visible"]] > 0  # [B, U, U-1]
+        own = uav_obs[..., lay["own_xy"]].unsqueeze(-2)  # [B, U, 1, 2] (area units)
+        rel = torch.stack([uav_obs[..., lay["uav_dx"]], uav_obs[..., lay["uav_dy"]]], -1)
+        if self.met is None:
+            self.met = {"known": visible, "xy": own + rel, "at": torch.zeros_like(rel[..., 0])}
+        met = self.met
+        met["known"] = met["known"] | visible
+        met["xy"] = torch.where(visible.unsqueeze(-1), own + rel, met["xy"])
+        met["at"] = torch.where(visible, torch.full_like(met["at"], self.t), met["at"])
+        known = met["known"].to(rel.dtype)
+        offset = (met["xy"] - own) * known.unsqueeze(-1) * (self.relative or 1.0)
+        age = (self.t - met["at"]) * known / self.scenario.horizon
+        return torch.cat([known, offset[..., 0], offset[..., 1], age], -1)
 
     def _cover(self, uav_obs: torch.Tensor) -> torch.Tensor:
         """The coverage input of slot t: each UAV's map of the cells it has had within sensing

@@ -11,7 +11,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from marl.inputs import MEMORY_SEGMENTS
+from marl.inputs import FORECAST_SEGMENT, MEMORY_SEGMENTS, UAV_MEMORY_SEGMENTS
 
 
 class AgentQNetwork(nn.Module):
@@ -48,14 +48,16 @@ class AgentQNetwork(nn.Module):
 
 
 # The entities of each agent type's input (`marl.inputs.AgentInputs.layouts`): token groups of
-# per-entity segments, the first a visibility flag, the next two a relative x and y. How the
+# per-entity segments, the first a visibility flag, the next two a relative x and y (a segment
+# past the first three that the input lacks is left out of the token). How the
 # group is pooled: "attend" (a set: attention from the agent's own features, plus a masked max)
 # or "ordered" (a GU's UAVs stay in UAV order, since its action names one).
 ENTITY_GROUPS = {
     "uav": (
         ("uavs", ("uav_visible", "uav_dx", "uav_dy"), "attend"),
         ("gus", ("gu_visible", "gu_dx", "gu_dy", "gu_average", "gu_power"), "attend"),
-        ("memory", MEMORY_SEGMENTS, "attend"),
+        ("memory", (*MEMORY_SEGMENTS, FORECAST_SEGMENT), "attend"),
+        ("uav_memory", UAV_MEMORY_SEGMENTS, "attend"),
     ),
     "user": (("uavs", ("uav_visible", "uav_dx", "uav_dy"), "ordered"),),
 }  # fmt: skip
@@ -72,6 +74,7 @@ def entity_indices(layout, kind: str) -> tuple[list[tuple[str, torch.Tensor, str
     for name, segments, pooling in ENTITY_GROUPS[kind]:
         if segments[0] not in layout.names:
             continue  # e.g. no memory input
+        segments = [s for s in segments if s in layout.names]  # e.g. no forecast
         columns = [torch.arange(layout[s].start, layout[s].stop) for s in segments]
         groups.append((name, torch.stack(columns, -1), pooling))
         taken.update(segments)

@@ -19,13 +19,23 @@ from marl.trainer import Trainer
 from .conftest import run_module, small_config
 
 ENTITY_INPUTS = InputConfig(time=True, last_action=True, memory=True, relative_scale="sense")
+# Every input an entity token reads: GU memory with its forecast, UAV memory, coverage.
+FULL_INPUTS = InputConfig(
+    time=True,
+    last_action=True,
+    memory=True,
+    forecast=True,
+    uav_memory=True,
+    coverage=True,
+    relative_scale="sense",
+)
 
 
-def entity_team(env, hidden=16, seed=0, **learner):
+def entity_team(env, hidden=16, seed=0, inputs_config=ENTITY_INPUTS, **learner):
     torch.manual_seed(seed)
-    inputs = AgentInputs(env, ENTITY_INPUTS)
+    inputs = AgentInputs(env, inputs_config)
     config = LearnerConfig(hidden, "entity", **learner)
-    return Team(build_agents(inputs, env.layout, config), ENTITY_INPUTS)
+    return Team(build_agents(inputs, env.layout, config), inputs_config)
 
 
 def test_memory_keeps_the_last_sight_of_a_gu_gone_out_of_range(tiny):
@@ -62,6 +72,59 @@ def test_memory_keeps_the_last_sight_of_a_gu_gone_out_of_range(tiny):
     assert float(x[lay["memory_age"]][0]) == pytest.approx(1 / s.horizon)
     # A GU never seen is all zeros.
     assert x[lay["memory_known"]][1] == 0 and x[lay["memory_dx"]][1] == 0
+
+
+def test_forecast_lowers_a_remembered_average_as_one_over_t(tiny):
+    # The same flight: the GU is last seen at slot 2; unserved since (every GU requests
+    # nobody), its average at slot t is the average then x 2 / t, and in sight it is the
+    # average itself.
+    s = tiny.replace(
+        sense_range=150.0,
+        uav_start=[[50.0, 100.0], [550.0, 550.0]],
+        user_positions=[[100.0, 100.0], [300.0, 300.0], [550.0, 450.0]],
+    )
+    env = UplinkEnv(s, dtype=torch.float64)
+    inputs = AgentInputs(env, InputConfig(memory=True, forecast=True))
+    lay = inputs.layouts["uav"]
+    inputs.observe(env.reset(seed=0))
+    moves = torch.tensor([[0, 2]])
+    # GU 1 requests UAV 1 at full power in the first two slots, then nobody.
+    served = s.power_levels * 1 + (s.power_levels - 1)
+    for t in range(1, 6):
+        inputs.played(moves)
+        users = torch.tensor([[served if t <= 2 else 0, 0, 0]])
+        obs, _ = inputs.observe(env.step(moves, users))
+        x = obs["uav"][0, 0]
+        if t == 2:
+            average_then = float(x[lay["gu_average"]][0])
+            assert float(x[lay["memory_forecast"]][0]) == pytest.approx(average_then)
+    assert average_then > 0 and x[env.obs_layout.uav["gu_visible"]][0] == 0
+    assert float(x[lay["memory_forecast"]][0]) == pytest.approx(average_then * 2 / 5)
+    assert float(x[lay["memory_average"]][0]) == pytest.approx(average_then)
+
+
+def test_uav_memory_keeps_the_last_sight_of_another_uav(tiny):
+    # Two UAVs 100 m apart fly apart (200 m a slot relative): with 350 m sensing they still
+    # see each other after one slot, not after two; then each remembers where the other was.
+    s = tiny.replace(sense_range=350.0, uav_start=[[250.0, 300.0], [350.0, 300.0]])
+    env = UplinkEnv(s, dtype=torch.float64)
+    inputs = AgentInputs(env, InputConfig(uav_memory=True))
+    lay = inputs.layouts["uav"]
+    obs, _ = inputs.observe(env.reset(seed=0))
+    assert obs["uav"][0, :, lay["uav_memory_known"]].tolist() == [[1.0], [1.0]]
+    moves = torch.tensor([[2, 0]])  # UAV 1 flies -x, UAV 2 +x
+    for _ in range(2):
+        inputs.played(moves)
+        obs, _ = inputs.observe(env.step(moves, torch.zeros(1, 3, dtype=torch.long)))
+    x = obs["uav"][0, 0]
+    assert x[env.obs_layout.uav["uav_visible"]][0] == 0  # 500 m apart now
+    assert x[lay["uav_memory_known"]][0] == 1
+    # UAV 2 was last seen at slot 1 at 450 m; UAV 1 is at 50 m now.
+    assert float(x[lay["uav_memory_dx"]][0]) * s.area == pytest.approx(450.0 - 50.0)
+    assert float(x[lay["uav_memory_dy"]][0]) == pytest.approx(0.0)
+    assert float(x[lay["uav_memory_age"]][0]) == pytest.approx(1 / s.horizon)
+    # UAV 2 remembers UAV 1 the mirror way.
+    assert float(obs["uav"][0, 1, lay["uav_memory_dx"]][0]) * s.area == pytest.approx(-400.0)
 
 
 def test_coverage_points_to_the_nearest_spot_never_sensed(tiny):
@@ -116,6 +179,7 @@ def test_entity_encoder_ignores_the_order_of_the_gus(tiny):
         ("tc", {}),
         ("tapc", {"gu_head": "per_uav", "token_relations": True}),
         ("fdma_tac", {"gu_head": "per_uav"}),
+        ("tapc", {"inputs_config": FULL_INPUTS, "token_relations": True}),
     ],
 )
 def test_numpy_executor_decides_like_the_entity_network(tiny, scheme, learner):
@@ -322,6 +386,7 @@ def test_entity_training_keeps_the_best_snapshot_and_it_loads(tmp_path):
         (("--target-tau", 2), "--target-tau: must be in [0, 1], got 2.0"),
         (("--lr-anneal-slots", 10, "--lr-end", 1), "--lr-end: must be in (0, --lr = 0.0005]"),
         (("--gu-head", "per_uav"), "--gu-head and --token-relations: need --agent entity"),
+        (("--input-forecast",), "--input-forecast: needs --input-memory"),
         (
             ("--agent", "entity", "--gu-head", "per_uav", "--scheme", "tpc"),
             "--gu-head per_uav: the GU actions of --scheme tpc name no UAV",
