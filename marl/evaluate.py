@@ -86,6 +86,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         f"collisions {report['collisions']}, plans with violations "
         f"{report['plans_with_violations']}"
     )
+    first = ", ".join(f"{slot:.1f}" for slot in report["first_service_slot_by_rank"])
+    print(
+        f"the GUs' first bits, earliest to latest, in slots {first} on average; the "
+        f"worst-served GU gets "
+        f"{report['worst_user_share_mean']:.2f} of the mean GU's throughput"
+    )
     if args.local_rule:
         return 0
     lat = report["latency"]

@@ -11,6 +11,7 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from env import Metrics, Plan, Scenario, UplinkEnv, evaluate_plan
@@ -166,5 +167,27 @@ def summarize(results: list[tuple[Scenario, Plan, Metrics]]) -> dict:
             min(m.user_throughput_gbit) == 0 for _, _, m in results
         ),
         "plans_with_violations": sum(bool(m.violations) for _, _, m in results),
+        # How fast and how evenly the GUs get served: the slot (1-based) at which the k-th GU
+        # to get a first bit got it (T + 1 for one never served), and the worst-served GU's
+        # throughput over the mean GU's, each averaged over the episodes.
+        "first_service_slot_by_rank": np.mean(
+            [first_service_slots(m.rates) for _, _, m in results], 0
+        ).tolist(),
+        "worst_user_share_mean": statistics.mean(worst_user_share(m) for _, _, m in results),
         "per_episode_gbit": values,
     }
+
+
+def first_service_slots(rates: np.ndarray) -> np.ndarray:
+    """rates [T, M] -> the 1-based slot of each GU's first nonzero rate, sorted ascending
+    (T + 1 for a GU never served)."""
+    served = rates > 0
+    first = np.where(served.any(0), served.argmax(0) + 1, rates.shape[0] + 1)
+    return np.sort(first)
+
+
+def worst_user_share(metrics: Metrics) -> float:
+    """The lowest GU throughput of an episode over the mean GU's (1 = all equal, 0 = one GU
+    unserved)."""
+    throughput = np.asarray(metrics.user_throughput_gbit)
+    return float(throughput.min() / throughput.mean()) if throughput.mean() > 0 else 0.0
