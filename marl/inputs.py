@@ -122,23 +122,11 @@ class AgentInputs:
         """The memory input of slot t: each UAV's last sight of each GU, taken in now. Per GU:
         seen at least once, where it was seen relative to where the UAV is now (scaled as the
         observation's relative positions), slots since then / T, its average at that sight."""
-        lay, s = self.layout.uav, self.scenario
-        visible = uav_obs[..., lay["gu_visible"]] > 0  # [B, U, M]
-        own = uav_obs[..., lay["own_xy"]].unsqueeze(-2)  # [B, U, 1, 2] (area units)
-        rel = torch.stack([uav_obs[..., lay["gu_dx"]], uav_obs[..., lay["gu_dy"]]], -1)
-        average = uav_obs[..., lay["gu_average"]]
-        if self.seen is None:
-            zeros = torch.zeros_like(average)
-            self.seen = {"known": visible, "xy": own + rel, "at": zeros, "average": zeros}
-        seen = self.seen
-        seen["known"] = seen["known"] | visible
-        seen["xy"] = torch.where(visible.unsqueeze(-1), own + rel, seen["xy"])
-        seen["at"] = torch.where(visible, torch.full_like(average, self.t), seen["at"])
-        seen["average"] = torch.where(visible, average, seen["average"])
-        known = seen["known"].to(average.dtype)
-        offset = (seen["xy"] - own) * known.unsqueeze(-1) * (self.relative or 1.0)
-        age = (self.t - seen["at"]) * known / s.horizon
-        parts = [known, offset[..., 0], offset[..., 1], age, seen["average"] * known]
+        lay = self.layout.uav
+        average = uav_obs[..., lay["gu_average"]]  # [B, U, M]
+        self.seen, parts = self._last_sight(self.seen, uav_obs, "gu", {"average": average})
+        known, seen = parts[0], self.seen
+        parts.append(seen["average"] * known)
         if self.inputs.forecast:
             # Unserved since the sight, its cumulative throughput stays, so its average falls
             # as 1/t (`env.physics.running_average`); 0 before the first slot.
@@ -149,20 +137,40 @@ class AgentInputs:
         """The UAV memory input of slot t: each UAV's last sight of each other UAV, taken in
         now. Per other UAV: met at least once, where it was seen relative to where the UAV is
         now (scaled as the observation's relative positions), slots since then / T."""
-        lay = self.layout.uav
-        visible = uav_obs[..., lay["uav_visible"]] > 0  # [B, U, U-1]
+        self.met, parts = self._last_sight(self.met, uav_obs, "uav")
+        return torch.cat(parts, -1)
+
+    def _last_sight(
+        self,
+        memory: dict[str, torch.Tensor] | None,
+        uav_obs: torch.Tensor,
+        entity: str,
+        values: dict[str, torch.Tensor] | None = None,
+    ) -> tuple[dict[str, torch.Tensor], list[torch.Tensor]]:
+        """The memory of each UAV's last sight of each `entity` ("gu" or "uav", the segment
+        prefix) with this observation taken in, and its parts [B, U, n] each: seen once, the
+        relative x and y of where it was seen (from where the UAV is now), slots since / T.
+        `values` are kept as they were at the last sight too."""
+        lay, values = self.layout.uav, values or {}
+        visible = uav_obs[..., lay[f"{entity}_visible"]] > 0  # [B, U, n]
         own = uav_obs[..., lay["own_xy"]].unsqueeze(-2)  # [B, U, 1, 2] (area units)
-        rel = torch.stack([uav_obs[..., lay["uav_dx"]], uav_obs[..., lay["uav_dy"]]], -1)
-        if self.met is None:
-            self.met = {"known": visible, "xy": own + rel, "at": torch.zeros_like(rel[..., 0])}
-        met = self.met
-        met["known"] = met["known"] | visible
-        met["xy"] = torch.where(visible.unsqueeze(-1), own + rel, met["xy"])
-        met["at"] = torch.where(visible, torch.full_like(met["at"], self.t), met["at"])
-        known = met["known"].to(rel.dtype)
-        offset = (met["xy"] - own) * known.unsqueeze(-1) * (self.relative or 1.0)
-        age = (self.t - met["at"]) * known / self.scenario.horizon
-        return torch.cat([known, offset[..., 0], offset[..., 1], age], -1)
+        rel = torch.stack(
+            [uav_obs[..., lay[f"{entity}_dx"]], uav_obs[..., lay[f"{entity}_dy"]]], -1
+        )
+        now = torch.full_like(rel[..., 0], self.t)
+        if memory is None:
+            memory = {"known": visible, "xy": own + rel, "at": torch.zeros_like(now)}
+            memory.update({k: torch.zeros_like(v) for k, v in values.items()})
+        memory = {
+            "known": memory["known"] | visible,
+            "xy": torch.where(visible.unsqueeze(-1), own + rel, memory["xy"]),
+            "at": torch.where(visible, now, memory["at"]),
+            **{k: torch.where(visible, v, memory[k]) for k, v in values.items()},
+        }
+        known = memory["known"].to(rel.dtype)
+        offset = (memory["xy"] - own) * known.unsqueeze(-1) * (self.relative or 1.0)
+        age = (self.t - memory["at"]) * known / self.scenario.horizon
+        return memory, [known, offset[..., 0], offset[..., 1], age]
 
     def _cover(self, uav_obs: torch.Tensor) -> torch.Tensor:
         """The coverage input of slot t: each UAV's map of the cells it has had within sensing
