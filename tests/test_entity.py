@@ -38,14 +38,19 @@ def entity_team(env, hidden=16, seed=0, inputs_config=ENTITY_INPUTS, **learner):
     return Team(build_agents(inputs, env.layout, config), inputs_config)
 
 
-def test_memory_keeps_the_last_sight_of_a_gu_gone_out_of_range(tiny):
-    # One UAV flies away from a GU it starts next to: once out of range, the memory still
-    # holds where it saw it (relative to where the UAV is now) and how long ago.
-    s = tiny.replace(
+def away_from_a_gu(tiny):
+    """UAV 1 starts 50 m from GU 1 with 150 m sensing; flying +x it loses it after two moves."""
+    return tiny.replace(
         sense_range=150.0,
         uav_start=[[50.0, 100.0], [550.0, 550.0]],
         user_positions=[[100.0, 100.0], [300.0, 300.0], [550.0, 450.0]],
     )
+
+
+def test_memory_keeps_the_last_sight_of_a_gu_gone_out_of_range(tiny):
+    # One UAV flies away from a GU it starts next to: once out of range, the memory still
+    # holds where it saw it (relative to where the UAV is now) and how long ago.
+    s = away_from_a_gu(tiny)
     env = UplinkEnv(s, dtype=torch.float64)
     inputs = AgentInputs(env, InputConfig(memory=True))
     lay, m = inputs.layouts["uav"], s.num_users
@@ -75,14 +80,10 @@ def test_memory_keeps_the_last_sight_of_a_gu_gone_out_of_range(tiny):
 
 
 def test_forecast_lowers_a_remembered_average_as_one_over_t(tiny):
-    # The same flight: the GU is last seen at slot 2; unserved since (every GU requests
-    # nobody), its average at slot t is the average then x 2 / t, and in sight it is the
-    # average itself.
-    s = tiny.replace(
-        sense_range=150.0,
-        uav_start=[[50.0, 100.0], [550.0, 550.0]],
-        user_positions=[[100.0, 100.0], [300.0, 300.0], [550.0, 450.0]],
-    )
+    # The same flight: GU 1 is served in slots 1-2 and last seen at slot 2; unserved since
+    # (it requests nobody), its average at slot t is the average then x 2 / t, and in sight
+    # the forecast is the average itself.
+    s = away_from_a_gu(tiny)
     env = UplinkEnv(s, dtype=torch.float64)
     inputs = AgentInputs(env, InputConfig(memory=True, forecast=True))
     lay = inputs.layouts["uav"]
