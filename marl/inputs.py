@@ -125,12 +125,12 @@ class AgentInputs:
         lay = self.layout.uav
         average = uav_obs[..., lay["gu_average"]]  # [B, U, M]
         self.seen, parts = self._last_sight(self.seen, uav_obs, "gu", {"average": average})
-        known, seen = parts[0], self.seen
-        parts.append(seen["average"] * known)
+        then = self.seen["average"] * parts[0]  # zero for a GU never seen
+        parts.append(then)
         if self.inputs.forecast:
             # Unserved since the sight, its cumulative throughput stays, so its average falls
             # as 1/t (`env.physics.running_average`); 0 before the first slot.
-            parts.append(seen["average"] * known * seen["at"] / max(self.t, 1))
+            parts.append(then * self.seen["at"] / max(self.t, 1))
         return torch.cat(parts, -1)
 
     def _remember_uavs(self, uav_obs: torch.Tensor) -> torch.Tensor:
