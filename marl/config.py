@@ -21,6 +21,9 @@ RELATIVE_SCALES = ("area", "sense")
 AGENTS = ("fc", "entity")
 # The entity agent's GU head: one FC over all GU actions, or per UAV from its token.
 GU_HEADS = ("flat", "per_uav")
+# The entity agent's UAV head: one FC over the moves, or that plus a weight per target (token
+# or unsensed spot) times how far each move heads toward it.
+UAV_HEADS = ("flat", "toward")
 # The schemes whose GU actions name a UAV (the per-UAV head needs one).
 ASSOCIATING_SCHEMES = ("tapc", "fdma_tac")
 
@@ -96,6 +99,10 @@ class LearnerConfig:
     """entity agent: flat (one FC head over a GU's actions) or per_uav (the Q-values of
     associating with UAV u from the GRU output and UAV u's token, by weights shared across
     the UAVs; TAPC and FDMA-TAC)"""
+    uav_head: str = "flat"
+    """entity agent: flat (one FC head over a UAV's moves) or toward (plus, per GU, other
+    UAV, remembered entity and the nearest unsensed spot, a weight from the GRU output and
+    its token times how far each move heads toward it)"""
     token_relations: bool = False
     """entity agent: each GU token of a UAV (seen or remembered) also holds how much nearer
     to that GU the nearest other UAV in sight is than the UAV itself"""
@@ -153,8 +160,13 @@ class LearnerConfig:
             raise ValueError(
                 f"--gu-head: unknown value {self.gu_head!r}; allowed: {', '.join(GU_HEADS)}"
             )
-        if self.agent != "entity" and (self.gu_head != "flat" or self.token_relations):
-            raise ValueError("--gu-head and --token-relations: need --agent entity")
+        if self.uav_head not in UAV_HEADS:
+            raise ValueError(
+                f"--uav-head: unknown value {self.uav_head!r}; allowed: {', '.join(UAV_HEADS)}"
+            )
+        heads = self.gu_head != "flat" or self.uav_head != "flat"
+        if self.agent != "entity" and (heads or self.token_relations):
+            raise ValueError("--gu-head, --uav-head and --token-relations: need --agent entity")
         _at_least_one(self, ("updates_per_collection", "mixer_embed", "hypernet_embed"))
         if self.batch_episodes > self.buffer_episodes:
             raise ValueError("--batch-episodes: must not exceed --buffer-episodes")

@@ -23,7 +23,8 @@ def _arr(t) -> np.ndarray:
 
 class NumpyLinear:
     def __init__(self, layer) -> None:
-        self.w, self.b = _arr(layer.weight).T.copy(), _arr(layer.bias)
+        self.w = _arr(layer.weight).T.copy()
+        self.b = np.zeros(len(self.w.T), np.float32) if layer.bias is None else _arr(layer.bias)
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         return x @ self.w + self.b
@@ -85,11 +86,17 @@ class NumpyAgent:
     one step at a time."""
 
     def __init__(self, net: AgentQNetwork) -> None:
-        self.per_uav = None
+        self.per_uav, self.toward, self.toward_spot = None, None, None
         if isinstance(net, EntityQNetwork):
             self.encode = NumpyEntityEncoder(net.encoder)
             if net.per_uav is not None:
                 self.per_uav = (NumpyLinear(net.per_uav[0]), NumpyLinear(net.per_uav[2]))
+            if net.toward is not None:
+                self.toward = {n: [NumpyLinear(m) for m in ms] for n, ms in net.toward.items()}
+                self.reach, self.moves = net.reach, net.moves.numpy()
+                if net.toward_spot is not None:
+                    self.toward_spot = NumpyLinear(net.toward_spot)
+                    self.spot_index = net.spot_index.numpy()
         else:
             fc_in = NumpyLinear(net.fc_in)
             self.encode = lambda x: (np.maximum(fc_in(x), 0.0), {})
@@ -111,7 +118,26 @@ class NumpyAgent:
         z = _sigmoid(gi[size : 2 * size] + gh[size : 2 * size])
         n = np.tanh(gi[2 * size :] + r * gh[2 * size :])
         h = (1.0 - z) * n + z * h
-        return self.head(h, tokens), h
+        q = self.head(h, tokens)
+        if self.toward is not None:
+            q = q + self.toward_q(obs, h, tokens)
+        return q, h
+
+    def toward_q(self, obs: np.ndarray, h: np.ndarray, tokens: dict[str, np.ndarray]):
+        """`EntityQNetwork.toward_q`: each target's weight x how far each move heads there."""
+
+        def heading(offset: np.ndarray) -> np.ndarray:
+            return offset / np.sqrt((offset**2).sum(-1, keepdims=True) + self.reach**2)
+
+        weighted = np.zeros(2, np.float32)
+        for name, (from_x, from_token, out) in self.toward.items():
+            raw = obs[self.encode.index[name]]
+            hidden = np.maximum(from_x(h) + from_token(tokens[name]), 0.0)
+            weight = out(hidden) * (raw[:, :1] > 0)
+            weighted += (weight * heading(raw[:, 1:3])).sum(0)
+        if self.toward_spot is not None:
+            weighted += self.toward_spot(h) * heading(obs[self.spot_index])
+        return (weighted @ self.moves.T).astype(np.float32)
 
     def head(self, h: np.ndarray, tokens: dict[str, np.ndarray]) -> np.ndarray:
         """`EntityQNetwork.head`: the FC head, or per UAV from its token (and no association

@@ -183,7 +183,12 @@ def build_agents(inputs: AgentInputs, layout: ActionLayout, config: LearnerConfi
         levels = 0
         if k == "user" and config.gu_head == "per_uav":
             levels = counts[k] // (inputs.scenario.num_uavs + 1)
+        # One move's length in the input's units of relative position (`marl.inputs`).
+        reach = 0.0
+        if k == "uav" and config.uav_head == "toward":
+            s = inputs.scenario
+            reach = s.step_length / s.area * (inputs.relative or 1.0)
         nets[k] = EntityQNetwork(
-            inputs.layouts[k], k, counts[k], config.hidden, config.token_relations, levels
+            inputs.layouts[k], k, counts[k], config.hidden, config.token_relations, levels, reach
         )
     return nn.ModuleDict(nets)

@@ -11,7 +11,8 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from marl.inputs import FORECAST_SEGMENT, MEMORY_SEGMENTS, UAV_MEMORY_SEGMENTS
+from env.physics import DIRECTIONS
+from marl.inputs import COVERAGE_SEGMENTS, FORECAST_SEGMENT, MEMORY_SEGMENTS, UAV_MEMORY_SEGMENTS
 
 
 class AgentQNetwork(nn.Module):
@@ -179,7 +180,14 @@ class EntityQNetwork(AgentQNetwork):
     With `per_uav_levels` (a GU whose action is (association, level), index a * levels +
     level), the Q-values of associating with UAV u come from the GRU's output and UAV u's
     token by one MLP shared across the UAVs, so that "the nearest UAV" is the same function
-    of every token; the FC head gives those of no association."""
+    of every token; the FC head gives those of no association.
+
+    With `toward_reach` > 0 (a UAV; one move's length in the input's units of relative
+    position), each move's Q-value also gets, from every token of the attended groups and from
+    the nearest never-sensed spot of the coverage input, a weight times how far the move heads
+    toward it (`heading`): the weight of a token from the GRU's output and the token by one
+    MLP per group, that of the spot from the GRU's output alone. "Fly to the GU I care about
+    most" is then one weight per GU, not a direction recovered from pooled coordinates."""
 
     def __init__(
         self,
@@ -189,6 +197,7 @@ class EntityQNetwork(AgentQNetwork):
         hidden: int = 128,
         relations: bool = False,
         per_uav_levels: int = 0,
+        toward_reach: float = 0.0,
     ) -> None:
         encoder = EntityEncoder(layout, kind, hidden, relations=relations)
         head_actions = per_uav_levels or num_actions
@@ -201,20 +210,67 @@ class EntityQNetwork(AgentQNetwork):
                 nn.ReLU(),
                 nn.Linear(hidden, per_uav_levels),
             )
+        self.toward, self.toward_spot, self.reach = None, None, toward_reach
+        if toward_reach > 0:
+            attended = [n for n in encoder.names if encoder.pooling[n] == "attend"]
+            # Per group: relu(A x + B token) -> 1, the MLP of [x, token] with its first layer
+            # split, so that A x is computed once for all the tokens.
+            self.toward = nn.ModuleDict(
+                {
+                    n: nn.ModuleList(
+                        [
+                            nn.Linear(hidden, encoder.embed),
+                            nn.Linear(encoder.embed, encoder.embed, bias=False),
+                            nn.Linear(encoder.embed, 1),
+                        ]
+                    )
+                    for n in attended
+                }
+            )
+            if COVERAGE_SEGMENTS[0] in layout.names:
+                self.toward_spot = nn.Linear(hidden, 1)
+                spot = [layout[s].start for s in COVERAGE_SEGMENTS[1:]]
+                self.register_buffer("spot_index", torch.tensor(spot), persistent=False)
+            moves = torch.tensor(DIRECTIONS[:num_actions], dtype=torch.float32)
+            self.register_buffer("moves", moves, persistent=False)  # [A, 2]
 
     def forward(self, obs: torch.Tensor, h: torch.Tensor | None = None):
         embedding, tokens = self.encoder.encode(obs)
         x, h = self.gru(embedding, h)
-        return self.head(x, tokens), h
+        q = self.head(x, tokens)
+        if self.toward is not None:
+            q = q + self.toward_q(obs, x, tokens)
+        return q, h
+
+    def toward_q(self, obs: torch.Tensor, x: torch.Tensor, tokens: dict[str, torch.Tensor]):
+        """[..., A]: the sum over the targets of weight x `heading` (see the class)."""
+        weighted = torch.zeros_like(x[..., :2])  # [..., 2]: the weighted sum of the headings
+        for name, (from_x, from_token, out) in self.toward.items():
+            raw = obs[..., getattr(self.encoder, f"index_{name}")]  # [..., n, f]
+            hidden = torch.relu(from_x(x).unsqueeze(-2) + from_token(tokens[name]))
+            weight = out(hidden) * (raw[..., :1] > 0)  # [..., n, 1]
+            weighted = weighted + (weight * heading(raw[..., 1:3], self.reach)).sum(-2)
+        if self.toward_spot is not None:
+            spot = heading(obs[..., self.spot_index], self.reach)  # zeros once all is sensed
+            weighted = weighted + self.toward_spot(x) * spot
+        return weighted @ self.moves.T
 
     def head(self, x: torch.Tensor, tokens: dict[str, torch.Tensor]) -> torch.Tensor:
-        """Q-values [..., A] from the GRU's output x [..., hidden] and the encoder's tokens."""
+        """Q-values [..., A] from the GRU's output x [..., hidden] and the encoder's tokens
+        (without `toward_q`)."""
         if self.per_uav is None:
             return self.fc_out(x)
         token = tokens["uavs"]  # [..., U, embed], the GU's UAVs in order
         paired = torch.cat([x.unsqueeze(-2).expand(*token.shape[:-1], -1), token], -1)
         per_uav = self.per_uav(paired)  # [..., U, levels]
         return torch.cat([self.fc_out(x).unsqueeze(-2), per_uav], -2).flatten(-2)
+
+
+def heading(offset: torch.Tensor, reach: float) -> torch.Tensor:
+    """offset [..., 2] to a target -> [..., 2]: its direction, shrunk within about one move
+    of the target (offset / sqrt(|offset|^2 + reach^2)), so that no move is preferred once
+    the UAV is over it; a move's projection on it is how far the move heads toward it."""
+    return offset / (offset.square().sum(-1, keepdim=True) + reach**2).sqrt()
 
 
 def gu_margin(gu: torch.Tensor, uav: torch.Tensor, visible: torch.Tensor) -> torch.Tensor:

@@ -181,6 +181,7 @@ def test_entity_encoder_ignores_the_order_of_the_gus(tiny):
         ("tapc", {"gu_head": "per_uav", "token_relations": True}),
         ("fdma_tac", {"gu_head": "per_uav"}),
         ("tapc", {"inputs_config": FULL_INPUTS, "token_relations": True}),
+        ("tc", {"inputs_config": FULL_INPUTS, "uav_head": "toward"}),
     ],
 )
 def test_numpy_executor_decides_like_the_entity_network(tiny, scheme, learner):
@@ -220,6 +221,33 @@ def test_per_uav_head_values_each_association_by_its_uav(tiny, scheme):
         head_swapped = net.head(h, net.encoder.encode(swapped)[1]).view(-1, 4, levels)
     assert torch.allclose(head_swapped[:, [0, 2, 1, 3]], head, atol=1e-6)
     assert not torch.allclose(head[:, 1], head[:, 2], atol=1e-4)
+
+
+def test_toward_head_adds_each_targets_weight_times_the_moves_heading(tiny):
+    # With every weight fixed to 1 for the GUs in sight and 0 for the rest, the toward part
+    # of a move's Q-value is the sum over the visible GUs of the move's projection on
+    # offset / sqrt(|offset|^2 + reach^2): a GU far off +x pulls +x by nearly 1.
+    env = UplinkEnv(tiny, num_envs=1, scheme="tc")
+    net = entity_team(env, inputs_config=FULL_INPUTS, uav_head="toward").agents["uav"]
+    with torch.no_grad():
+        for name, (_, _, out) in net.toward.items():
+            out.weight.zero_()
+            out.bias.fill_(1.0 if name == "gus" else 0.0)
+        net.toward_spot.weight.zero_()
+        net.toward_spot.bias.zero_()
+    lay = AgentInputs(env, FULL_INPUTS).layouts["uav"]
+    x = torch.zeros(1, 1, lay.dim)
+    gu = lambda field, i: lay[field].start + i  # noqa: E731
+    x[..., gu("gu_visible", 0)], x[..., gu("gu_dx", 0)] = 1.0, 3.0  # far off +x
+    x[..., gu("gu_visible", 1)], x[..., gu("gu_dy", 1)] = 1.0, -net.reach  # one move off -y
+    x[..., gu("gu_dx", 2)] = 5.0  # not visible: no pull
+    with torch.no_grad():
+        q = net.toward_q(x, torch.zeros(1, 1, net.hidden), net.encoder.encode(x)[1])[0, 0]
+    far, near = 3.0 / (9.0 + net.reach**2) ** 0.5, 0.5**0.5
+    # moves 0..3: +x, +y, -x, -y
+    assert q.tolist() == pytest.approx([far, -near, -far, near], abs=1e-5)
+    # One move in sense-range units (the inputs scale relative positions by the sense range).
+    assert net.reach == pytest.approx(tiny.step_length / tiny.sense_range)
 
 
 def test_token_relations_give_each_gu_the_margin_of_the_nearest_other_uav():
@@ -386,7 +414,12 @@ def test_entity_training_keeps_the_best_snapshot_and_it_loads(tmp_path):
         (("--agent", "attention"), "--agent: unknown value 'attention'; allowed: fc, entity"),
         (("--target-tau", 2), "--target-tau: must be in [0, 1], got 2.0"),
         (("--lr-anneal-slots", 10, "--lr-end", 1), "--lr-end: must be in (0, --lr = 0.0005]"),
-        (("--gu-head", "per_uav"), "--gu-head and --token-relations: need --agent entity"),
+        (
+            ("--gu-head", "per_uav"),
+            "--gu-head, --uav-head and --token-relations: need --agent entity",
+        ),
+        (("--uav-head", "toward"), "--gu-head, --uav-head and --token-relations: need"),
+        (("--agent", "entity", "--uav-head", "pointer"), "--uav-head: unknown value 'pointer'"),
         (("--input-forecast",), "--input-forecast: needs --input-memory"),
         (
             ("--agent", "entity", "--gu-head", "per_uav", "--scheme", "tpc"),
