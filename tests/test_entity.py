@@ -386,7 +386,9 @@ def test_entity_training_keeps_the_best_snapshot_and_it_loads(tmp_path):
     cfg = small_config(
         tmp_path,
         agent="entity",
+        uav_head="toward",
         memory=True,
+        coverage=True,
         last_action=True,
         chunk_slots=8,
         burn_in_slots=4,
@@ -403,6 +405,7 @@ def test_entity_training_keeps_the_best_snapshot_and_it_loads(tmp_path):
     assert best["evaluations"][-1][1] == max(scores)
     policy = load_policy(run / "best.pt")
     assert policy.config.learner.agent == "entity" and policy.config.inputs.memory
+    assert policy.config.learner.uav_head == "toward"
     assert np.isfinite(best["evaluations"][-1][1])
 
 
