@@ -21,6 +21,11 @@ def _arr(t) -> np.ndarray:
     return t.detach().cpu().numpy().astype(np.float32)
 
 
+def _heading(offset: np.ndarray, reach: float) -> np.ndarray:
+    """`marl.networks.heading` in numpy."""
+    return offset / np.sqrt((offset**2).sum(-1, keepdims=True) + reach**2)
+
+
 class NumpyLinear:
     def __init__(self, layer) -> None:
         self.w = _arr(layer.weight).T.copy()
@@ -125,18 +130,14 @@ class NumpyAgent:
 
     def toward_q(self, obs: np.ndarray, h: np.ndarray, tokens: dict[str, np.ndarray]):
         """`EntityQNetwork.toward_q`: each target's weight x how far each move heads there."""
-
-        def heading(offset: np.ndarray) -> np.ndarray:
-            return offset / np.sqrt((offset**2).sum(-1, keepdims=True) + self.reach**2)
-
         weighted = np.zeros(2, np.float32)
         for name, (from_x, from_token, out) in self.toward.items():
             raw = obs[self.encode.index[name]]
             hidden = np.maximum(from_x(h) + from_token(tokens[name]), 0.0)
             weight = out(hidden) * (raw[:, :1] > 0)
-            weighted += (weight * heading(raw[:, 1:3])).sum(0)
+            weighted += (weight * _heading(raw[:, 1:3], self.reach)).sum(0)
         if self.toward_spot is not None:
-            weighted += self.toward_spot(h) * heading(obs[self.spot_index])
+            weighted += self.toward_spot(h) * _heading(obs[self.spot_index], self.reach)
         return (weighted @ self.moves.T).astype(np.float32)
 
     def head(self, h: np.ndarray, tokens: dict[str, np.ndarray]) -> np.ndarray:
