@@ -5,10 +5,13 @@ updates on whole episodes (the paper's) against windows with burn-in (`--chunk-s
 
     python benchmarks/train_throughput.py [--scenario scenarios/paper.yaml] [--hidden 128]
         [--chunk-slots 30] [--burn-in-slots 10] [--agent fc|entity] [--gu-head flat|per_uav]
-        [--token-relations] [--input-coverage]
+        [--token-relations] [--input-coverage] [--uav-head flat|toward] [--input-forecast]
+        [--input-uav-memory]
 
 `--agent entity` measures the entity agent with the inputs it reads (GU memory, last move),
-with its options as `marl.train` takes them.
+with its options as `marl.train` takes them (the shipped policy's: `--agent entity --gu-head
+per_uav --token-relations --input-coverage --uav-head toward --input-forecast
+--input-uav-memory --hidden 64`).
 """
 
 from __future__ import annotations
@@ -77,11 +80,16 @@ def main() -> None:
     parser.add_argument("--gu-head", choices=("flat", "per_uav"), default="flat")
     parser.add_argument("--token-relations", action="store_true")
     parser.add_argument("--input-coverage", action="store_true")
+    parser.add_argument("--uav-head", choices=("flat", "toward"), default="flat")
+    parser.add_argument("--input-forecast", action="store_true")
+    parser.add_argument("--input-uav-memory", action="store_true")
     args = parser.parse_args()
     agent = {"agent": args.agent}
     if args.agent == "entity":
         agent.update(memory=True, last_action=True, gu_head=args.gu_head)
         agent.update(token_relations=args.token_relations, coverage=args.input_coverage)
+        agent.update(uav_head=args.uav_head, forecast=args.input_forecast)
+        agent.update(uav_memory=args.input_uav_memory)
     result: dict = {"threads": torch.get_num_threads(), "hidden": args.hidden, **agent}
     for k in (1, 32):
         rate = collection(args.scenario, k, args.hidden, **agent)
