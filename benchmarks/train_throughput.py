@@ -86,10 +86,16 @@ def main() -> None:
     args = parser.parse_args()
     agent = {"agent": args.agent}
     if args.agent == "entity":
-        agent.update(memory=True, last_action=True, gu_head=args.gu_head)
-        agent.update(token_relations=args.token_relations, coverage=args.input_coverage)
-        agent.update(uav_head=args.uav_head, forecast=args.input_forecast)
-        agent.update(uav_memory=args.input_uav_memory)
+        agent.update(
+            memory=True,
+            last_action=True,
+            gu_head=args.gu_head,
+            token_relations=args.token_relations,
+            coverage=args.input_coverage,
+            uav_head=args.uav_head,
+            forecast=args.input_forecast,
+            uav_memory=args.input_uav_memory,
+        )
     result: dict = {"threads": torch.get_num_threads(), "hidden": args.hidden, **agent}
     for k in (1, 32):
         rate = collection(args.scenario, k, args.hidden, **agent)
