@@ -237,6 +237,13 @@ class InputConfig:
     """append each UAV's coverage of the area (the share of the cells of a 20 x 20 map it has
     never had in sensing range, the relative position of the nearest one): where it has
     looked before"""
+    unseen: bool = False
+    """with --input-memory and --input-uav-memory, append each UAV's share of the GUs it has
+    never seen and of the other UAVs it has never met (its memory's tokens hold only those
+    seen, so attention over them cannot count the rest)"""
+    own_service: bool = False
+    """append a GU's own service: its average throughput (normalized as the UAVs see it) and
+    whether it was served in the last slot, which a GU knows on board from what it sent"""
     relative_scale: str = "area"
     """divide relative positions by the area (the observation's own scale) or by the sense
     range (in [-1, 1])"""
@@ -244,6 +251,8 @@ class InputConfig:
     def validate(self) -> None:
         if self.forecast and not self.memory:
             raise ValueError("--input-forecast: needs --input-memory")
+        if self.unseen and not (self.memory and self.uav_memory):
+            raise ValueError("--input-unseen: needs --input-memory and --input-uav-memory")
         if self.relative_scale not in RELATIVE_SCALES:
             raise ValueError(
                 f"--input-relative-scale: unknown value {self.relative_scale!r}; "

@@ -6,10 +6,10 @@ UAV: observation, agent id (U), t/T, last move (one-hot), its memory of the GUs 
 once, last-seen relative x and y, slots since, average then; optionally the average's
 forecast), its coverage (the share of the area it has never had in sensing range, the nearest
 such spot's relative x and y), its memory of the other UAVs (met once, last-seen relative x
-and y, slots since); GU:
-observation, agent id (M), t/T. The mixer's state gets t/T appended when `time` is on.
-Everything here is what an agent holds on board: its index, the clock, its last move and what
-it saw before.
+and y, slots since), the shares of GUs never seen and UAVs never met; GU: observation,
+agent id (M), t/T, its own service (its average throughput, served in the last slot or not).
+The mixer's state gets t/T appended when `time` is on. Everything here is what an agent holds
+on board: its index, the clock, its last move, what it saw before and what it sent.
 `AgentInputs.layouts` names every segment of each input (`env.observations.VectorLayout`),
 so that networks reading entities (`marl.networks.EntityQNetwork`) take their slices from it.
 """
@@ -36,6 +36,10 @@ UAV_MEMORY_SEGMENTS = ("uav_memory_known", "uav_memory_dx", "uav_memory_dy", "ua
 # per side (100 m cells on the paper's 2000 m area: one move).
 COVERAGE_SEGMENTS = ("coverage_left", "coverage_dx", "coverage_dy")
 COVER_CELLS = 20
+# The shares never seen (`InputConfig.unseen`), one value each.
+UNSEEN_SEGMENTS = ("unseen_gus", "unmet_uavs")
+# A GU's own service (`InputConfig.own_service`), one value each.
+OWN_SERVICE_SEGMENTS = ("own_average", "own_served")
 
 
 def effective_inputs(config: TrainConfig) -> InputConfig:
@@ -59,7 +63,9 @@ class AgentInputs:
         uav_extras += [(FORECAST_SEGMENT, m)] if inputs.forecast else []
         uav_extras += [(name, 1) for name in COVERAGE_SEGMENTS] if inputs.coverage else []
         uav_extras += [(name, u - 1) for name in UAV_MEMORY_SEGMENTS] if inputs.uav_memory else []
+        uav_extras += [(name, 1) for name in UNSEEN_SEGMENTS] if inputs.unseen else []
         user_extras = ([("agent_id", m)] if inputs.agent_id else []) + time
+        user_extras += [(name, 1) for name in OWN_SERVICE_SEGMENTS] if inputs.own_service else []
         self.layouts = {
             "uav": VectorLayout(self.layout.uav.segments + tuple(uav_extras)),
             "user": VectorLayout(self.layout.user.segments + tuple(user_extras)),
@@ -111,6 +117,11 @@ class AgentInputs:
             uav.append(self._cover(out.uav_obs))
         if inputs.uav_memory:
             uav.append(self._remember_uavs(out.uav_obs))
+        if inputs.unseen:
+            never = [self._never(memory, opts["dtype"]) for memory in (self.seen, self.met)]
+            uav.append(torch.stack(never, -1))
+        if inputs.own_service and n_user:
+            user.append(self._own_service(out))
         obs = {"uav": torch.cat(uav, -1)}
         if n_user:
             obs["user"] = torch.cat(user, -1)
@@ -132,6 +143,22 @@ class AgentInputs:
             # as 1/t (`env.physics.running_average`); 0 before the first slot.
             parts.append(then * self.seen["at"] / max(self.t, 1))
         return torch.cat(parts, -1)
+
+    @staticmethod
+    def _never(memory: dict[str, torch.Tensor], dtype: torch.dtype) -> torch.Tensor:
+        """The share of a memory's entities never seen [B, U] (0 when there are none)."""
+        known = memory["known"]
+        n = known.shape[-1]
+        return (n - known.sum(-1)).to(dtype) / max(n, 1)
+
+    def _own_service(self, out: EnvStep) -> torch.Tensor:
+        """Each GU's own service after slot t [B, M, 2]: its average throughput (the state's,
+        normalized as in the UAVs' observations) and 1 if it was served in slot t (0 after
+        reset)."""
+        average = out.state[..., self.layout.state["average"]]
+        rates = out.info.get("rates")
+        served = torch.zeros_like(average) if rates is None else (rates > 0).to(average.dtype)
+        return torch.stack([average, served], -1)
 
     def _remember_uavs(self, uav_obs: torch.Tensor) -> torch.Tensor:
         """The UAV memory input of slot t: each UAV's last sight of each other UAV, taken in

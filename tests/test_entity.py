@@ -19,7 +19,8 @@ from marl.trainer import Trainer
 from .conftest import run_module, small_config
 
 ENTITY_INPUTS = InputConfig(time=True, last_action=True, memory=True, relative_scale="sense")
-# Every input an entity token reads: GU memory with its forecast, UAV memory, coverage.
+# Every input an entity token reads (GU memory with its forecast, UAV memory, coverage) and a
+# GU's own service.
 FULL_INPUTS = InputConfig(
     time=True,
     last_action=True,
@@ -27,6 +28,8 @@ FULL_INPUTS = InputConfig(
     forecast=True,
     uav_memory=True,
     coverage=True,
+    unseen=True,
+    own_service=True,
     relative_scale="sense",
 )
 
@@ -126,6 +129,24 @@ def test_uav_memory_keeps_the_last_sight_of_another_uav(tiny):
     assert float(x[lay["uav_memory_age"]][0]) == pytest.approx(1 / s.horizon)
     # UAV 2 remembers UAV 1 the mirror way.
     assert float(obs["uav"][0, 1, lay["uav_memory_dx"]][0]) * s.area == pytest.approx(-400.0)
+
+
+def test_unseen_counts_the_gus_never_seen_and_the_uavs_never_met(tiny):
+    # With 150 m sensing UAV 1 sees GU 1 at the start, then flies out of its range; it never
+    # sees GUs 2 and 3 nor meets UAV 2 (at least 450 m away throughout).
+    s = away_from_a_gu(tiny)
+    env = UplinkEnv(s, dtype=torch.float64)
+    inputs = AgentInputs(env, InputConfig(memory=True, uav_memory=True, unseen=True))
+    lay = inputs.layouts["uav"]
+    obs, _ = inputs.observe(env.reset(seed=0))
+    moves = torch.tensor([[0, 2]])  # UAV 1 flies +x, UAV 2 -x
+    for _ in range(3):
+        assert obs["uav"][0, 0, lay["unseen_gus"]].tolist() == pytest.approx([2 / 3])
+        assert obs["uav"][0, 0, lay["unmet_uavs"]].tolist() == [1.0]
+        inputs.played(moves)
+        obs, _ = inputs.observe(env.step(moves, torch.zeros(1, 3, dtype=torch.long)))
+    assert obs["uav"][0, 0, env.obs_layout.uav["gu_visible"]].sum() == 0  # GU 1 out of sight
+    assert obs["uav"][0, 0, lay["unseen_gus"]].tolist() == pytest.approx([2 / 3])
 
 
 def test_coverage_points_to_the_nearest_spot_never_sensed(tiny):
@@ -424,6 +445,10 @@ def test_entity_training_keeps_the_best_snapshot_and_it_loads(tmp_path):
         (("--uav-head", "toward"), "--gu-head, --uav-head and --token-relations: need"),
         (("--agent", "entity", "--uav-head", "pointer"), "--uav-head: unknown value 'pointer'"),
         (("--input-forecast",), "--input-forecast: needs --input-memory"),
+        (
+            ("--input-unseen", "--input-memory"),
+            "--input-unseen: needs --input-memory and --input-uav-memory",
+        ),
         (
             ("--agent", "entity", "--gu-head", "per_uav", "--scheme", "tpc"),
             "--gu-head per_uav: the GU actions of --scheme tpc name no UAV",

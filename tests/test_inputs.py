@@ -54,3 +54,35 @@ def test_relative_positions_scaled_by_the_sense_range_on_request(tiny):
     for name in ("own_xy", "gu_visible", "gu_average"):
         assert torch.equal(obs["uav"][..., lay[name]], out.uav_obs[..., lay[name]])
     assert torch.equal(state, out.state)
+
+
+def test_own_service_is_what_a_gu_sent(tiny):
+    # GUs 1 and 2 both ask UAV 1 (over GU 1 after its first move) at full power; GU 3 asks
+    # nobody. UAV 1 serves the nearer GU 1; the next slot GU 1 goes quiet and GU 2 is served.
+    s = tiny.replace(
+        uav_start=[[0.0, 100.0], [500.0, 500.0]],
+        user_positions=[[100.0, 100.0], [100.0, 300.0], [500.0, 100.0]],
+    )
+    env = UplinkEnv(s, dtype=torch.float64)
+    inputs = AgentInputs(env, InputConfig(own_service=True))
+    lay, seen = inputs.layouts["user"], env.obs_layout.uav["gu_average"]
+    obs, _ = inputs.observe(env.reset(seed=0))
+    assert inputs.user_dim == env.user_obs_dim + 2
+    assert obs["user"][0, :, -2:].abs().sum() == 0  # nothing sent before the first slot
+    full, moves = s.power_levels - 1, torch.tensor([[0, 2]])  # UAV 1 +x, UAV 2 -x
+    averages = []
+    for quiet in (None, 0):
+        # A GU's action index is association * levels + level; 0 asks nobody.
+        actions = [s.power_levels + full if i < 2 and i != quiet else 0 for i in range(3)]
+        out = env.step(moves, torch.tensor([actions]))
+        obs, _ = inputs.observe(out)
+        x = obs["user"][0]
+        averages.append(x[:, lay["own_average"]].flatten().tolist())
+        served = x[:, lay["own_served"]].flatten().tolist()
+        assert served == ([1.0, 0.0, 0.0] if quiet is None else [0.0, 1.0, 0.0])
+        # A GU's own average is the one a UAV in range sees of it.
+        assert float(x[0, lay["own_average"]][0]) == pytest.approx(
+            float(out.uav_obs[0, 0, seen][0])
+        )
+    (first, _, _), (again, second, none) = averages
+    assert first > 0 and again == pytest.approx(first / 2) and second > 0 and none == 0
