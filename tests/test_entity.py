@@ -19,8 +19,8 @@ from marl.trainer import Trainer
 from .conftest import run_module, small_config
 
 ENTITY_INPUTS = InputConfig(time=True, last_action=True, memory=True, relative_scale="sense")
-# Every input an entity token reads (GU memory with its forecast, UAV memory, coverage) and a
-# GU's own service.
+# Every input an entity token reads (GU memory with its forecast, UAV memory, coverage) and
+# the own features an agent may add (a UAV's shares never seen, a GU's own service).
 FULL_INPUTS = InputConfig(
     time=True,
     last_action=True,
