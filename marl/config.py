@@ -151,6 +151,11 @@ class LearnerConfig:
     this many collected slots, then stays there (value-decomposition family)"""
     lr_end: float = 1e-4
     """the learning rate after --lr-anneal-slots"""
+    average_from_slots: int = 0
+    """0 = the policy is the online agent networks; > 0 = from this many collected slots on,
+    the policy that is validated, kept in best.pt, evaluated and deployed is the mean of the
+    online agents' weights after every update since (stochastic weight averaging; collection
+    still uses the online networks; value-decomposition family)"""
 
     def validate(self, algo: str) -> None:
         _at_least_one(self, ("hidden", "buffer_episodes", "batch_episodes"))
@@ -188,6 +193,8 @@ class LearnerConfig:
             raise ValueError(f"--lr-end: must be in (0, --lr = {self.lr}], got {self.lr_end}")
         if not 0.0 <= self.target_tau <= 1.0:
             raise ValueError(f"--target-tau: must be in [0, 1], got {self.target_tau}")
+        if self.average_from_slots < 0:
+            raise ValueError(f"--average-from-slots: must be >= 0, got {self.average_from_slots}")
         ignored = {
             "maddpg": (
                 "mixer_embed",
@@ -199,6 +206,7 @@ class LearnerConfig:
                 "target_tau",
                 "lr_anneal_slots",
                 "lr_end",
+                "average_from_slots",
             ),
             "vdn": ("mixer_embed", "hypernet_embed"),
             "idqn": ("mixer_embed", "hypernet_embed"),

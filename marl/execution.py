@@ -46,7 +46,8 @@ def load_policy(path: str | Path) -> Policy:
         env = UplinkEnv(trained_on, 1, config.run.scheme)
         inputs = AgentInputs(env, effective_inputs(config))
         agents = build_agents(inputs, env.layout, config.learner)
-        agents.load_state_dict(data["agents"])
+        # A run with --average-tau ships its averaged weights (the ones it validated).
+        agents.load_state_dict(data.get("average_agents", data["agents"]))
     agents.eval()
     team = Team(agents, inputs.inputs)
     return Policy(team, config, trained_on, dict(data.get("counters", {})))

@@ -74,6 +74,10 @@ class ValueDecompositionLearner:
         self.config = config
         self.target_agents = copy.deepcopy(agents)
         self.target_mixer = copy.deepcopy(mixer)
+        # The policy's weights with --average-from-slots: the mean of the online agents after
+        # each update since (snapshots of one run swing by several Gbit; their mean less).
+        self.average_agents = copy.deepcopy(agents) if config.average_from_slots else None
+        self.averaged = 0  # updates in that mean; the policy is the online agents until one
         self.params = list(agents.parameters()) + list(mixer.parameters())
         self.optimizer = torch.optim.Adam(self.params, lr=config.lr)
         self.updates = 0
@@ -90,8 +94,14 @@ class ValueDecompositionLearner:
     def soft_update_targets(self, tau: float) -> None:
         """Polyak averaging: target <- (1 - tau) target + tau online, after every update."""
         for online, target in ((self.agents, self.target_agents), (self.mixer, self.target_mixer)):
-            for p, q in zip(online.parameters(), target.parameters(), strict=True):
-                q.lerp_(p, tau)
+            _lerp(target, online, tau)
+
+    @torch.no_grad()
+    def add_to_average(self) -> None:
+        """Stochastic weight averaging: average <- average + (online - average) / n after the
+        n-th update averaged, so that it is the mean of the n online snapshots."""
+        self.averaged += 1
+        _lerp(self.average_agents, self.agents, 1.0 / self.averaged)
 
     def loss(self, batch: EpisodeBatch) -> tuple[torch.Tensor, dict[str, float]]:
         """The TD loss of eq. (26) on the batch's filled slots."""
@@ -140,7 +150,7 @@ class ValueDecompositionLearner:
         return loss, info
 
     def state_dict(self) -> dict:
-        return {
+        data = {
             "agents": self.agents.state_dict(),
             "target_agents": self.target_agents.state_dict(),
             "mixer": self.mixer.state_dict(),
@@ -148,12 +158,18 @@ class ValueDecompositionLearner:
             "optimizer": self.optimizer.state_dict(),
             "updates": self.updates,
         }
+        if self.averaged:
+            data.update(average_agents=self.average_agents.state_dict(), averaged=self.averaged)
+        return data
 
     def load_state_dict(self, data: dict) -> None:
         self.agents.load_state_dict(data["agents"])
         self.target_agents.load_state_dict(data["target_agents"])
         self.mixer.load_state_dict(data["mixer"])
         self.target_mixer.load_state_dict(data["target_mixer"])
+        if "average_agents" in data:
+            self.average_agents.load_state_dict(data["average_agents"])
+            self.averaged = int(data["averaged"])
         self.optimizer.load_state_dict(data["optimizer"])
         self.updates = int(data["updates"])
 
@@ -167,6 +183,12 @@ class ValueDecompositionLearner:
         if self.config.target_tau > 0:
             self.soft_update_targets(self.config.target_tau)
         return {"loss": float(loss.detach()), "grad_norm": float(grad_norm), **info}
+
+
+def _lerp(average: nn.Module, online: nn.Module, tau: float) -> None:
+    """average <- (1 - tau) average + tau online, parameter by parameter (1 = a copy)."""
+    for p, q in zip(online.parameters(), average.parameters(), strict=True):
+        q.lerp_(p, tau)
 
 
 def build_agents(inputs: AgentInputs, layout: ActionLayout, config: LearnerConfig) -> nn.ModuleDict:

@@ -48,6 +48,7 @@ CSV_FIELDS = (
     "train_gamma_f_gbit",
     "eval_gamma_f_gbit",
     "wall_s",
+    "eval_online_gamma_f_gbit",
 )
 
 
@@ -88,6 +89,8 @@ class Trainer:
         inputs = AgentInputs(self.env, effective_inputs(config))
         self.learner = build_learner(config, self.env, inputs)
         self.team = Team(self.learner.agents, inputs.inputs)
+        averaged = getattr(self.learner, "average_agents", None)  # MADDPG keeps none
+        self.average_team = None if averaged is None else Team(averaged, inputs.inputs)
         layout = self.env.layout
         shapes = {"uav": (self.env.num_uavs, inputs.uav_dim, layout.num_uav_actions)}
         if self.env.num_user_agents:
@@ -192,9 +195,17 @@ class Trainer:
             f"last evaluation {last_eval:.1f} Gbit, {wall / 60:.1f} min{eta}"
         )
 
-    def evaluate(self) -> float:
-        """Greedy distributed execution on the validation layouts; mean Gamma_f (Gbit)."""
-        run_episodes(self.eval_env, self.team, seed=0, split=Split.VALIDATION)
+    @property
+    def policy(self) -> Team:
+        """The policy that is validated and shipped: the online team, or with
+        --average-from-slots the averaged agents once they hold an update."""
+        averaging = self.average_team is not None and self.learner.averaged
+        return self.average_team if averaging else self.team
+
+    def evaluate(self, team: Team | None = None) -> float:
+        """Greedy distributed execution of the policy (or `team`) on the validation layouts;
+        mean Gamma_f (Gbit)."""
+        run_episodes(self.eval_env, team or self.policy, seed=0, split=Split.VALIDATION)
         return float(self.eval_env.fairness_weighted.mean()) / 1e9
 
     def finished(self, start: float) -> bool:
@@ -264,8 +275,13 @@ class Trainer:
                 if self.buffer.size >= learn.batch_episodes:
                     if learn.lr_anneal_slots:
                         self.learner.set_learning_rate(self.learning_rate(self.counters["slots"]))
+                    averaging = learn.average_from_slots and (
+                        self.counters["slots"] >= learn.average_from_slots
+                    )
                     for _ in range(learn.updates_per_collection):
                         info = self.learner.train_step(self.sample().to(run.device))
+                        if averaging:
+                            self.learner.add_to_average()
                 episodes = self.counters["episodes"]
                 since = episodes - self.counters["last_target_episode"]
                 if since >= learn.target_update_episodes and not learn.target_tau:
@@ -273,8 +289,12 @@ class Trainer:
                     self.counters["last_target_episode"] = episodes
                 evaluated = episodes - self.counters["last_eval_episode"] >= run.eval_every_episodes
                 evaluated = evaluated or self.finished(start)
+                online_eval = ""
                 if evaluated:
                     last_eval = self.evaluate()
+                    if self.policy is not self.team:
+                        # The online networks beside their average, on the same layouts.
+                        online_eval = round(self.evaluate(self.team), 4)
                     best = max((e[1] for e in self.evaluations), default=-math.inf)
                     self.evaluations.append([episodes, last_eval])
                     self.counters["last_eval_episode"] = episodes
@@ -283,6 +303,8 @@ class Trainer:
                         # (snapshots of one run swing by several Gbit).
                         save_checkpoint(run_dir / "best.pt", self.state_dict())
                     writer.add_scalar("charts/eval_gamma_f_gbit", last_eval, episodes)
+                    if online_eval != "":
+                        writer.add_scalar("charts/eval_online_gamma_f_gbit", online_eval, episodes)
                 wall = self.counters["wall_s"] + time.perf_counter() - start
                 eps = self.epsilon(self.counters["slots"])
                 writer.add_scalar("charts/train_gamma_f_gbit", train_value, episodes)
@@ -301,6 +323,7 @@ class Trainer:
                         "train_gamma_f_gbit": round(train_value, 4),
                         "eval_gamma_f_gbit": round(last_eval, 4) if evaluated else "",
                         "wall_s": round(wall, 2),
+                        "eval_online_gamma_f_gbit": online_eval,
                     }
                 )
                 csv_file.flush()

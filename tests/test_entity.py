@@ -1,6 +1,8 @@
 """The entity agent (`--agent entity`), the GU memory input, windows with burn-in, Polyak
 targets and the best snapshot."""
 
+import csv
+
 import numpy as np
 import pytest
 import torch
@@ -390,6 +392,40 @@ def test_polyak_targets_move_by_tau(tiny):
         assert torch.allclose(new, old + 0.25 * (online - old))
 
 
+def test_the_averaged_agents_are_the_mean_of_the_online_snapshots(tiny):
+    _, batch, team, _ = filled_buffer(tiny)
+    cfg = LearnerConfig(hidden=16, average_from_slots=1)
+    learner = ValueDecompositionLearner(team.agents, build_mixer("vdn", [2, 3], 10, cfg), cfg)
+    snapshots = []
+    for _ in range(3):
+        learner.train_step(batch)
+        learner.add_to_average()
+        snapshots.append([p.clone() for p in learner.agents.parameters()])
+    assert learner.averaged == 3
+    for i, average in enumerate(learner.average_agents.parameters()):
+        mean = sum(s[i] for s in snapshots) / 3
+        assert torch.allclose(average, mean, atol=1e-6)
+    assert not all(torch.equal(s0, s2) for s0, s2 in zip(snapshots[0], snapshots[2], strict=True))
+
+
+def test_a_run_that_averages_validates_and_ships_the_mean_once_it_begins(tmp_path):
+    # tiny.yaml: 4 envs x 20 slots per collection; averaging begins at the third collection.
+    cfg = small_config(tmp_path, average_from_slots=240, episodes=24)
+    Trainer(cfg).run()
+    run = tmp_path / "run"
+    data = load_checkpoint(run / "checkpoint.pt")
+    online, average = data["agents"], data["average_agents"]
+    # Collections 3-6 ran one update each after the buffer filled: all four are averaged.
+    assert data["averaged"] == 4
+    assert any(not torch.equal(online[k], average[k]) for k in online)
+    shipped = load_policy(run / "checkpoint.pt").team.agents.state_dict()
+    assert all(torch.equal(shipped[k], average[k]) for k in average)
+    rows = [r for r in csv.DictReader(open(run / "metrics.csv")) if r["eval_gamma_f_gbit"]]
+    # Episode 8 is scored before averaging (online only), 16 and 24 as the mean beside it.
+    assert [r["eval_online_gamma_f_gbit"] != "" for r in rows] == [False, True, True]
+    assert float(rows[-1]["eval_gamma_f_gbit"]) == pytest.approx(data["evaluations"][-1][1])
+
+
 def test_the_learning_rate_falls_linearly_to_lr_end_over_the_anneal(tmp_path):
     # tiny.yaml: 4 envs x 20 slots = 80 slots per collection; the anneal ends at 300.
     cfg = small_config(tmp_path, lr=1e-3, lr_anneal_slots=300, lr_end=2e-4, episodes=8)
@@ -437,6 +473,7 @@ def test_entity_training_keeps_the_best_snapshot_and_it_loads(tmp_path):
         (("--burn-in-slots", 5), "--burn-in-slots: needs --chunk-slots > 0"),
         (("--agent", "attention"), "--agent: unknown value 'attention'; allowed: fc, entity"),
         (("--target-tau", 2), "--target-tau: must be in [0, 1], got 2.0"),
+        (("--average-from-slots", -1), "--average-from-slots: must be >= 0, got -1"),
         (("--lr-anneal-slots", 10, "--lr-end", 1), "--lr-end: must be in (0, --lr = 0.0005]"),
         (
             ("--gu-head", "per_uav"),
