@@ -46,7 +46,7 @@ def load_policy(path: str | Path) -> Policy:
         env = UplinkEnv(trained_on, 1, config.run.scheme)
         inputs = AgentInputs(env, effective_inputs(config))
         agents = build_agents(inputs, env.layout, config.learner)
-        # A run with --average-tau ships its averaged weights (the ones it validated).
+        # A run with --average-from-slots ships its averaged weights (the ones it validated).
         agents.load_state_dict(data.get("average_agents", data["agents"]))
     agents.eval()
     team = Team(agents, inputs.inputs)

@@ -1,5 +1,5 @@
 """The entity agent (`--agent entity`), the GU memory input, windows with burn-in, Polyak
-targets and the best snapshot."""
+targets, averaged weights and the best snapshot."""
 
 import csv
 
