@@ -140,7 +140,12 @@ class UplinkEnv:
             self._rec_power = torch.zeros(t, b, s.num_users, **opts)
         rel = self.user_xy.unsqueeze(1) - self.uav_xy.unsqueeze(2)
         zeros = torch.zeros(b, **opts)
-        info = {"eta": zeros, "collisions": zeros.long()}
+        # Nobody has been served before the first slot: zero rates, as a step reports them.
+        info = {
+            "rates": torch.zeros_like(self.cumulative),
+            "eta": zeros,
+            "collisions": zeros.long(),
+        }
         return self._observe(
             self.uav_xy,
             rel,

@@ -156,8 +156,7 @@ class AgentInputs:
         normalized as in the UAVs' observations) and 1 if it was served in slot t (0 after
         reset)."""
         average = out.state[..., self.layout.state["average"]]
-        rates = out.info.get("rates")
-        served = torch.zeros_like(average) if rates is None else (rates > 0).to(average.dtype)
+        served = (out.info["rates"] > 0).to(average.dtype)
         return torch.stack([average, served], -1)
 
     def _remember_uavs(self, uav_obs: torch.Tensor) -> torch.Tensor:
