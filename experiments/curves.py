@@ -4,8 +4,9 @@
         [--seeds N] [--jobs J] [--out results/curves] [--scenario scenarios/paper.yaml]
 
 Each (method, seed) is one `python -m marl.train` process (J at a time, one thread each) with
-the shipped policy's settings; the curves are the evaluation Gamma_f against training
-episodes, mean and band over seeds, as PNG, with the numbers as CSV and a JSON summary.
+the paper method's settings (`TRAIN_OPTIONS`: the FC agent, hidden 64, t/T); the curves are
+the evaluation Gamma_f against training episodes, mean and band over seeds, as PNG, with the
+numbers as CSV and a JSON summary.
 """
 
 from __future__ import annotations

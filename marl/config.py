@@ -62,8 +62,8 @@ class RunConfig:
     run_dir: str = "runs/hc_qmix"
     """where the checkpoint, metrics.csv and TensorBoard logs go (one run per directory)"""
     resume: bool = False
-    """continue the run in run_dir from its checkpoint (same settings; only the run length may
-    change)"""
+    """continue the run in run_dir (or a copy of it) from its checkpoint: same settings; only
+    the run length and, before averaging has begun, --average-from-slots may change"""
     overwrite: bool = False
     """replace a run already in run_dir (without it, an existing run is refused)"""
 

@@ -19,8 +19,10 @@ from typing import Any
 
 from marl.config import TrainConfig
 
-# Settings a resumed run may change: how long it runs and on what hardware, not what it learns.
+# Settings a resumed run may change: how long it runs, on what hardware and in which directory
+# (a run copied to a new one continues there, the original untouched), not what it learns.
 RUN_LENGTH = (
+    "run_dir",
     "episodes",
     "minutes",
     "threads",
@@ -75,16 +77,20 @@ def check_fresh(run_dir: Path, config: TrainConfig) -> None:
 
 def check_resumable(checkpoint: dict[str, Any], config: TrainConfig, scenario: dict) -> None:
     """A resume must learn what the run learned: the same scenario, algorithm, scheme, learner
-    and inputs; only run-length settings (`RUN_LENGTH`) may change. Names what differs."""
+    and inputs; only run-length settings (`RUN_LENGTH`) may change, and --average-from-slots
+    while the run holds no average yet (averaging changes what is deployed, not what the
+    online networks learn, so a finished run may be extended and averaged). Names what
+    differs."""
     try:
         saved = TrainConfig.from_dict(checkpoint["config"]).to_dict()
         saved_scenario = checkpoint["scenario"]
     except (KeyError, TypeError, ValueError) as exc:
         raise RunDirError(f"checkpoint: no usable settings to resume from ({exc})") from None
+    may_change = RUN_LENGTH if checkpoint.get("averaged") else (*RUN_LENGTH, "average_from_slots")
     differ = []
     for group, values in config.to_dict().items():
         for key, value in values.items():
-            if key in RUN_LENGTH:
+            if key in may_change:
                 continue
             if saved[group].get(key) != value:
                 differ.append(f"{key} ({saved[group].get(key)!r} -> {value!r})")
@@ -99,21 +105,23 @@ def check_resumable(checkpoint: dict[str, Any], config: TrainConfig, scenario: d
         )
 
 
-def truncate_log(csv_path: Path, episodes: int) -> int:
+def truncate_log(csv_path: Path, episodes: int, fields: tuple[str, ...]) -> int:
     """Drop the log rows written after the checkpoint being resumed (a crash between a
-    checkpoint and the next leaves them behind); returns how many were dropped."""
+    checkpoint and the next leaves them behind), and put the rows under today's `fields`
+    when the log was begun with other columns (a column added since stays empty in the old
+    rows); returns how many rows were dropped."""
     if not csv_path.exists():
         return 0
     with open(csv_path, newline="") as f:
         reader = csv.DictReader(f)
-        fields = reader.fieldnames or []
+        header = tuple(reader.fieldnames or ())
         rows = list(reader)
     kept = [row for row in rows if int(float(row.get("episodes") or 0)) <= episodes]
-    if len(kept) == len(rows):
+    if len(kept) == len(rows) and header == fields:
         return 0
     fd, tmp = tempfile.mkstemp(dir=csv_path.parent, prefix=".metrics.", suffix=".csv")
     with os.fdopen(fd, "w", newline="") as f:
-        writer = csv.DictWriter(f, fields)
+        writer = csv.DictWriter(f, fields, restval="", extrasaction="ignore")
         writer.writeheader()
         writer.writerows(kept)
     os.replace(tmp, csv_path)

@@ -230,7 +230,7 @@ class Trainer:
         data = load_checkpoint(self.checkpoint_path)
         check_resumable(data, self.config, to_dict(self.scenario))
         self.load_state_dict(data)
-        dropped = truncate_log(csv_path, self.counters["episodes"])
+        dropped = truncate_log(csv_path, self.counters["episodes"], CSV_FIELDS)
         print(
             f"resumed {self.checkpoint_path} at episode {self.counters['episodes']:,} "
             f"({self.learner.updates:,} updates); "

@@ -1,6 +1,7 @@
 """Training runs lose nothing: run directories, resumes, locks, checkpoints that verify."""
 
 import csv
+import shutil
 import signal
 import subprocess
 import sys
@@ -91,6 +92,36 @@ def test_a_resume_with_other_settings_names_them(tmp_path):
     proc = train_cli(run, "--episodes", 16, "--resume", "--scenario", other)
     assert proc.returncode == 2 and "scenario p_max (0.2 -> 0.3)" in proc.stderr
     assert train_cli(run, "--episodes", 16, "--resume").returncode == 0
+
+
+def test_a_finished_run_is_extended_with_averaging_under_the_log_columns_of_today(tmp_path):
+    original = tmp_path / "original"
+    assert train_cli(original, "--episodes", 8).returncode == 0
+    run = tmp_path / "run"  # a copy continues in its own directory
+    shutil.copytree(original, run)
+    # A log begun before a column was added: the resume rewrites it under today's header.
+    with open(run / "metrics.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    old_fields = [k for k in rows[0] if k != "eval_online_gamma_f_gbit"]
+    with open(run / "metrics.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, old_fields, extrasaction="ignore")
+        writer.writeheader()
+        writer.writerows(rows)
+    proc = train_cli(run, "--episodes", 16, "--resume", "--average-from-slots", 1)
+    assert proc.returncode == 0, proc.stderr
+    data = load_checkpoint(run / "checkpoint.pt")
+    assert data["averaged"] > 0 and data["config"]["learner"]["average_from_slots"] == 1
+    with open(run / "metrics.csv", newline="") as f:
+        reader = csv.DictReader(f)
+        assert tuple(reader.fieldnames) == train_module.CSV_FIELDS
+        logged = list(reader)
+    assert [row["episodes"] for row in logged] == ["4", "8", "12", "16"]
+    assert logged[1]["eval_gamma_f_gbit"] == rows[1]["eval_gamma_f_gbit"] != ""
+    assert logged[1]["eval_online_gamma_f_gbit"] == "" != logged[-1]["eval_online_gamma_f_gbit"]
+    # Once it holds an average, the window it averages is part of what the run is.
+    proc = train_cli(run, "--episodes", 24, "--resume", "--average-from-slots", 2)
+    assert proc.returncode == 2 and "average_from_slots (1 -> 2)" in proc.stderr
+    assert load_checkpoint(original / "checkpoint.pt")["counters"]["episodes"] == 8
 
 
 def test_a_second_training_into_a_busy_run_dir_says_who_holds_it(tmp_path):
