@@ -105,7 +105,7 @@ def check_resumable(checkpoint: dict[str, Any], config: TrainConfig, scenario: d
         )
 
 
-def truncate_log(csv_path: Path, episodes: int, fields: tuple[str, ...]) -> int:
+def align_log(csv_path: Path, episodes: int, fields: tuple[str, ...]) -> int:
     """Drop the log rows written after the checkpoint being resumed (a crash between a
     checkpoint and the next leaves them behind), and put the rows under today's `fields`
     when the log was begun with other columns (a column added since stays empty in the old

@@ -35,7 +35,7 @@ from marl.inputs import AgentInputs, effective_inputs
 from marl.learner import ValueDecompositionLearner, build_agents, build_mixer
 from marl.maddpg import MADDPGLearner
 from marl.rollout import Team, run_episodes
-from marl.run_dir import RunLock, check_fresh, check_resumable, truncate_log
+from marl.run_dir import RunLock, align_log, check_fresh, check_resumable
 
 # How often a run logged to a file (no progress bar) prints where it stands.
 PROGRESS_SECONDS = 30.0
@@ -230,7 +230,7 @@ class Trainer:
         data = load_checkpoint(self.checkpoint_path)
         check_resumable(data, self.config, to_dict(self.scenario))
         self.load_state_dict(data)
-        dropped = truncate_log(csv_path, self.counters["episodes"], CSV_FIELDS)
+        dropped = align_log(csv_path, self.counters["episodes"], CSV_FIELDS)
         print(
             f"resumed {self.checkpoint_path} at episode {self.counters['episodes']:,} "
             f"({self.learner.updates:,} updates); "
