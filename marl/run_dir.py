@@ -21,7 +21,7 @@ from marl.config import TrainConfig
 
 # Settings a resumed run may change: how long it runs, on what hardware and in which directory
 # (a run copied to a new one continues there, the original untouched), not what it learns.
-RUN_LENGTH = (
+RESUME_MAY_CHANGE = (
     "run_dir",
     "episodes",
     "minutes",
@@ -77,16 +77,17 @@ def check_fresh(run_dir: Path, config: TrainConfig) -> None:
 
 def check_resumable(checkpoint: dict[str, Any], config: TrainConfig, scenario: dict) -> None:
     """A resume must learn what the run learned: the same scenario, algorithm, scheme, learner
-    and inputs; only run-length settings (`RUN_LENGTH`) may change, and --average-from-slots
-    while the run holds no average yet (averaging changes what is deployed, not what the
-    online networks learn, so a finished run may be extended and averaged). Names what
-    differs."""
+    and inputs; only `RESUME_MAY_CHANGE` may change, and --average-from-slots while the run
+    holds no average yet (averaging changes what is deployed, not what the online networks
+    learn, so a finished run may be extended and averaged). Names what differs."""
     try:
         saved = TrainConfig.from_dict(checkpoint["config"]).to_dict()
         saved_scenario = checkpoint["scenario"]
     except (KeyError, TypeError, ValueError) as exc:
         raise RunDirError(f"checkpoint: no usable settings to resume from ({exc})") from None
-    may_change = RUN_LENGTH if checkpoint.get("averaged") else (*RUN_LENGTH, "average_from_slots")
+    may_change = RESUME_MAY_CHANGE
+    if not checkpoint.get("averaged"):
+        may_change += ("average_from_slots",)
     differ = []
     for group, values in config.to_dict().items():
         for key, value in values.items():
