@@ -129,6 +129,7 @@ def run_comparison(
         training[name] = {
             "algo": policy.config.run.algo,
             "scheme": policy.config.run.scheme,
+            "members": len(policy.team.members),  # > 1: a seed ensemble, its budget summed
             "episodes": int(policy.counters.get("episodes", 0)),
             "minutes": policy.counters.get("wall_s", 0.0) / 60,
         }
@@ -215,9 +216,13 @@ def format_table(c: Comparison) -> str:
     for m in marl:
         e = c.summary[m]
         tr = e["training"]
+        members = tr.get("members", 1)
+        kind, spent = f"{tr['algo']} {tr['scheme']}", f"{tr['minutes']:.0f} min"
+        if members > 1:
+            kind, spent = f"{kind}, a seed ensemble of {members} trainings", f"{spent} in all"
         lines.append(
-            f"{m}: {tr['algo']} {tr['scheme']}, trained {tr['episodes']:,} episodes in "
-            f"{tr['minutes']:.0f} min; one BCD/SCA solve takes as long as "
+            f"{m}: {kind}, trained {tr['episodes']:,} episodes in {spent}; "
+            f"one BCD/SCA solve takes as long as "
             f"{e['solver_time_over_deployed_slot_decision']:,.0f} deployed team decisions "
             f"({e['solver_time_over_slot_decision']:,.0f} with torch; "
             f"{e['solver_time_over_episode_decisions']:,.0f} whole episodes with torch); "

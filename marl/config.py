@@ -66,6 +66,11 @@ class RunConfig:
     the run length and, before averaging has begun, --average-from-slots may change"""
     overwrite: bool = False
     """replace a run already in run_dir (without it, an existing run is refused)"""
+    init_from: str = ""
+    """start a new run from the weights another run deploys (its agents, the averaged ones
+    where it kept an average, as online and target networks, and its mixer): fine-tuning;
+    the optimizer, counters, replay buffer and schedules start afresh. Its agents must
+    observe and act as this run's and have the same network settings"""
 
     def validate(self) -> None:
         if self.algo not in ALGOS:
@@ -85,6 +90,8 @@ class RunConfig:
             raise ValueError(f"--checkpoint-minutes: must be > 0, got {self.checkpoint_minutes}")
         if not 0 <= self.seed < 2**31:
             raise ValueError(f"--seed: must be in [0, 2^31), got {self.seed}")
+        if self.init_from and self.algo == "maddpg":
+            raise ValueError("--init-from: for the value-decomposition family, not maddpg")
 
 
 @dataclasses.dataclass

@@ -1,4 +1,5 @@
-"""A deployed agent: one local Q-network's decision in plain numpy, without PyTorch.
+"""A deployed agent: one local Q-network's decision (or a seed ensemble's) in plain numpy,
+without PyTorch.
 
 On board a UAV or a GU only eq. (27) runs: FC (or the entity encoder) -> GRU step -> FC ->
 argmax on the agent's own observation and hidden state. PyTorch's per-call overhead dominates
@@ -153,5 +154,25 @@ class NumpyAgent:
 
     def act(self, obs: np.ndarray, h: np.ndarray) -> tuple[int, np.ndarray]:
         """The greedy action of eq. (27) and the new hidden state."""
+        q, h = self.step(obs, h)
+        return int(q.argmax()), h
+
+
+class NumpyEnsemble:
+    """A seed ensemble's agent (`marl.ensemble`) in numpy: every member's network on the same
+    observation, each with its own hidden state, and the greedy action on their mean Q-values."""
+
+    def __init__(self, nets) -> None:
+        self.members = [NumpyAgent(net) for net in nets]
+
+    def initial_state(self) -> list[np.ndarray]:
+        return [m.initial_state() for m in self.members]
+
+    def step(self, obs: np.ndarray, h: list[np.ndarray]) -> tuple[np.ndarray, list[np.ndarray]]:
+        """(mean Q-values [A], each member's new hidden [H])."""
+        steps = [m.step(obs, hi) for m, hi in zip(self.members, h, strict=True)]
+        return np.mean([q for q, _ in steps], 0), [hi for _, hi in steps]
+
+    def act(self, obs: np.ndarray, h: list[np.ndarray]) -> tuple[int, list[np.ndarray]]:
         q, h = self.step(obs, h)
         return int(q.argmax()), h

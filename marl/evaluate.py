@@ -23,7 +23,10 @@ from cli import ArgumentParser, run_cli
 def main(argv: Sequence[str] | None = None) -> int:
     parser = ArgumentParser(prog="python -m marl.evaluate", description=__doc__.split("\n\n")[0])
     source = parser.add_mutually_exclusive_group(required=True)
-    source.add_argument("--checkpoint", help="a checkpoint of marl.train (checkpoints/*.pt)")
+    source.add_argument(
+        "--checkpoint",
+        help="a checkpoint of marl.train (checkpoints/*.pt) or an ensemble of marl.ensemble",
+    )
     source.add_argument(
         "--local-rule",
         action="store_true",
@@ -69,6 +72,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         results = rollout_plans(policy, scenario, seeds, args.rule_for)
         report.update(summarize(results), checkpoint=args.checkpoint, rule_for=args.rule_for)
         report.update(algo=policy.config.run.algo, scheme=policy.config.run.scheme)
+        report["members"] = len(policy.team.members)  # > 1: a seed ensemble (marl.ensemble)
         report["latency"] = decision_latency(policy, scenario)
     report["seeds"] = [seeds[0], seeds[-1]]
     if args.save_plans:

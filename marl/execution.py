@@ -18,10 +18,10 @@ from env import Metrics, Plan, Scenario, UplinkEnv, evaluate_plan
 from env.scenario import from_dict
 from marl.checkpoint import load_checkpoint, reading
 from marl.config import TrainConfig
-from marl.deploy import NumpyAgent
+from marl.deploy import NumpyAgent, NumpyEnsemble
 from marl.inputs import AgentInputs, effective_inputs
 from marl.learner import build_agents
-from marl.rollout import Actor, RuleActor, SwappedTeam, Team, run_episodes
+from marl.rollout import Actor, EnsembleTeam, RuleActor, SwappedTeam, Team, run_episodes
 
 
 @dataclasses.dataclass
@@ -39,17 +39,22 @@ class Policy:
 
 
 def load_policy(path: str | Path) -> Policy:
+    """A checkpoint of `marl.train`, or an ensemble of several (`marl.ensemble`)."""
     data = load_checkpoint(path)
+    members = data.get("members", [data])
     with reading(f"{path}: not a usable policy checkpoint"):
-        config = TrainConfig.from_dict(data["config"])
-        trained_on = from_dict(data["scenario"])
+        config = TrainConfig.from_dict(members[0]["config"])
+        trained_on = from_dict(members[0]["scenario"])
         env = UplinkEnv(trained_on, 1, config.run.scheme)
         inputs = AgentInputs(env, effective_inputs(config))
-        agents = build_agents(inputs, env.layout, config.learner)
-        # A run with --average-from-slots ships its averaged weights (the ones it validated).
-        agents.load_state_dict(data.get("average_agents", data["agents"]))
-    agents.eval()
-    team = Team(agents, inputs.inputs)
+        nets = []
+        for member in members:
+            learner = TrainConfig.from_dict(member["config"]).learner
+            agents = build_agents(inputs, env.layout, learner)
+            # A run with --average-from-slots ships its averaged weights (the ones it validated).
+            agents.load_state_dict(member.get("average_agents", member["agents"]))
+            nets.append(agents.eval())
+    team = Team(nets[0], inputs.inputs) if len(nets) == 1 else EnsembleTeam(nets, inputs.inputs)
     return Policy(team, config, trained_on, dict(data.get("counters", {})))
 
 
@@ -123,14 +128,19 @@ def decision_latency(policy: Policy, scenario: Scenario, repeats: int = 300) -> 
     out = env.reset(seed=0)
     inputs = AgentInputs(env, policy.team.inputs)
     obs, _ = inputs.observe(out)
-    agents = list(policy.team.agents.items())
-    deployed = {kind: NumpyAgent(net) for kind, net in agents}
-    obs = {kind: obs[kind][0] for kind, _ in agents}
-    obs_np = {kind: obs[kind].numpy() for kind, _ in agents}
+    # An ensemble's agent runs every member's network (`marl.ensemble`).
+    kinds = policy.team.kinds
+    nets = {k: [m[k] for m in policy.team.members] for k in kinds}
+    deployed = {k: NumpyAgent(n[0]) if len(n) == 1 else NumpyEnsemble(n) for k, n in nets.items()}
+    obs = {k: obs[k][0] for k in kinds}
+    obs_np = {k: obs[k].numpy() for k in kinds}
+
+    def torch_q(kind: str, x: torch.Tensor) -> torch.Tensor:
+        qs = [net.step(x, net.initial_state(1))[0] for net in nets[kind]]
+        return qs[0] if len(qs) == 1 else torch.stack(qs).mean(0)
 
     def torch_step(kind: str, i: int):
-        net = policy.team.agents[kind]
-        return lambda: net.step(obs[kind][i : i + 1], net.initial_state(1))[0].argmax(-1)
+        return lambda: torch_q(kind, obs[kind][i : i + 1]).argmax(-1)
 
     def numpy_step(kind: str, i: int):
         agent = deployed[kind]
@@ -142,8 +152,8 @@ def decision_latency(policy: Policy, scenario: Scenario, repeats: int = 300) -> 
     try:
         with torch.inference_mode():
             for name, make in (("torch", torch_step), ("numpy", numpy_step)):
-                per_agent = {k: _median_us(make(k, 0), repeats) for k, _ in agents}
-                steps = [make(k, i) for k, _ in agents for i in range(obs[k].shape[0])]
+                per_agent = {k: _median_us(make(k, 0), repeats) for k in kinds}
+                steps = [make(k, i) for k in kinds for i in range(obs[k].shape[0])]
                 slot = _median_us(lambda steps=steps: [f() for f in steps], max(repeats // 5, 20))
                 prefix = "" if name == "torch" else "numpy_"
                 result.update({f"{prefix}{k}_agent_us": v for k, v in per_agent.items()})

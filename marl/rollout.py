@@ -8,6 +8,7 @@ on another agent's observation (tested).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any, Protocol
 
 import numpy as np
@@ -69,6 +70,7 @@ class Team:
 
     def __init__(self, agents: nn.ModuleDict, inputs: InputConfig) -> None:
         self.agents = agents
+        self.members = (agents,)  # as an `EnsembleTeam` of one
         self.inputs = inputs
         self.kinds = tuple(agents)
 
@@ -90,6 +92,44 @@ class Team:
             b, n, d = obs[kind].shape
             q, new_hidden[kind] = net.step(obs[kind].reshape(b * n, d), hidden[kind])
             q = q.view(b, n, -1).masked_fill(~avail[kind], -torch.inf)
+            actions[kind] = explore(q.argmax(-1), avail[kind], epsilon, generator)
+        return actions, new_hidden
+
+
+class EnsembleTeam:
+    """A seed ensemble (`marl.ensemble`): agents acting greedily on the mean of the members'
+    Q-values for their own input; each member keeps its own GRU state."""
+
+    def __init__(self, members: Sequence[nn.ModuleDict], inputs: InputConfig) -> None:
+        self.members = tuple(members)
+        self.inputs = inputs
+        self.kinds = tuple(self.members[0])
+
+    def initial_state(self, batch: int, counts: dict[str, int]) -> dict[str, list[torch.Tensor]]:
+        return {
+            k: [m[k].initial_state(batch * counts[k]) for m in self.members] for k in self.kinds
+        }
+
+    @torch.no_grad()
+    def act(
+        self,
+        obs: dict[str, torch.Tensor],
+        avail: dict[str, torch.Tensor],
+        hidden: dict[str, list[torch.Tensor]],
+        epsilon: float = 0.0,
+        generator: torch.Generator | None = None,
+    ) -> tuple[dict[str, torch.Tensor], dict[str, list[torch.Tensor]]]:
+        """obs [B, N, D] per type -> (actions [B, N], new hidden) per type."""
+        actions, new_hidden = {}, {}
+        for kind in self.kinds:
+            b, n, d = obs[kind].shape
+            steps = [
+                m[kind].step(obs[kind].reshape(b * n, d), h)
+                for m, h in zip(self.members, hidden[kind], strict=True)
+            ]
+            new_hidden[kind] = [h for _, h in steps]
+            q = torch.stack([q for q, _ in steps]).mean(0).view(b, n, -1)
+            q = q.masked_fill(~avail[kind], -torch.inf)
             actions[kind] = explore(q.argmax(-1), avail[kind], epsilon, generator)
         return actions, new_hidden
 

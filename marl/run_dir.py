@@ -20,9 +20,11 @@ from typing import Any
 from marl.config import TrainConfig
 
 # Settings a resumed run may change: how long it runs, on what hardware and in which directory
-# (a run copied to a new one continues there, the original untouched), not what it learns.
+# (a run copied to a new one continues there, the original untouched), not what it learns;
+# where its weights began is in its checkpoint (--init-from is read only by a new run).
 RESUME_MAY_CHANGE = (
     "run_dir",
+    "init_from",
     "episodes",
     "minutes",
     "threads",

@@ -31,6 +31,7 @@ from marl.checkpoint import (
     set_rng_state,
 )
 from marl.config import TrainConfig
+from marl.ensemble import first_difference
 from marl.inputs import AgentInputs, effective_inputs
 from marl.learner import ValueDecompositionLearner, build_agents, build_mixer
 from marl.maddpg import MADDPGLearner
@@ -241,13 +242,34 @@ class Trainer:
             flush=True,
         )
 
+    def _start_from(self, path: str) -> None:
+        """--init-from: the deployed weights of another run's checkpoint, as online and
+        target networks (`load_policy`'s choice of weights, so a run continues what shipped)."""
+        data = load_checkpoint(path)
+        if "members" in data:
+            raise CheckpointError(f"--init-from: {path} is an ensemble; name one of its members")
+        mine = {"config": self.config.to_dict(), "scenario": to_dict(self.scenario)}
+        differ = first_difference({**data, "source": path}, {**mine, "source": "this run"})
+        if differ:
+            key, theirs, value = differ
+            raise ValueError(f"--init-from: {path} has {key} = {theirs!r}, this run {value!r}")
+        learner = self.learner
+        with reading(f"--init-from: {path} does not fit this run's networks"):
+            for nets in (learner.agents, learner.target_agents):
+                nets.load_state_dict(data.get("average_agents", data["agents"]))
+            for mixer in (learner.mixer, learner.target_mixer):
+                mixer.load_state_dict(data["mixer"])
+        print(f"started from the weights of {path}", file=sys.stderr, flush=True)
+
     def _run(self, run_dir: Path) -> dict[str, Any]:
         run, learn = self.config.run, self.config.learner
         check_fresh(run_dir, self.config)
         csv_path = run_dir / "metrics.csv"
         if run.resume:
             self._resume(csv_path)
-        elif run.overwrite:
+        elif run.init_from:
+            self._start_from(run.init_from)
+        if not run.resume and run.overwrite:
             shutil.rmtree(run_dir / "tb", ignore_errors=True)
         from torch.utils.tensorboard import SummaryWriter
 

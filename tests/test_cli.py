@@ -14,6 +14,7 @@ COMMANDS = [
     "experiments.plot",
     "marl.train",
     "marl.evaluate",
+    "marl.ensemble",
     "solvers.bcd_sca",
     "experiments.compare",
     "experiments.curves",

@@ -66,6 +66,7 @@ def test_compare_cli_on_tiny_with_two_seeds(tiny_checkpoint, tmp_path):
     assert summary["hc_qmix_tapc_tiny"]["solver_time_over_slot_decision"] > 0
     training = summary["hc_qmix_tapc_tiny"]["training"]
     assert (training["algo"], training["scheme"], training["episodes"]) == ("hc_qmix", "tapc", 8)
+    assert training["members"] == 1
     assert training["minutes"] > 0
     assert len(report["rows"]) == 2 * len(methods)
     for name in (

@@ -188,3 +188,50 @@ def test_a_logged_run_prints_progress_lines(tmp_path, monkeypatch, capsys):
     Trainer(small_config(tmp_path, episodes=12)).run()
     lines = [line for line in capsys.readouterr().err.splitlines() if line.startswith("episode")]
     assert lines and lines[-1].startswith("episode 12/12,") and "min left" in lines[0]
+
+
+def test_a_run_started_from_another_begins_with_the_weights_it_deploys(tmp_path):
+    source = Trainer(
+        small_config(tmp_path, episodes=8, run_dir=str(tmp_path / "src"), average_from_slots=1)
+    )
+    source.run()
+    src = load_checkpoint(source.checkpoint_path)
+    assert src["averaged"] > 0
+    # A batch larger than what is collected: no update, so the run still holds where it began.
+    tuned = Trainer(
+        small_config(
+            tmp_path,
+            episodes=4,
+            batch_episodes=8,
+            run_dir=str(tmp_path / "new"),
+            init_from=str(source.checkpoint_path),
+        )
+    )
+    tuned.run()
+    data = load_checkpoint(tuned.checkpoint_path)
+    assert data["counters"]["episodes"] == 4 and data["updates"] == 0
+    for key in ("agents", "target_agents"):
+        for name, weight in src["average_agents"].items():
+            assert torch.equal(data[key][name], weight)
+        assert not all(torch.equal(data[key][n], w) for n, w in src["agents"].items())
+    for key in ("mixer", "target_mixer"):
+        for name, weight in src["mixer"].items():
+            assert torch.equal(data[key][name], weight)
+
+
+def test_a_run_started_from_an_unlike_run_names_what_differs_and_writes_nothing(tmp_path):
+    source = Trainer(small_config(tmp_path, episodes=4, run_dir=str(tmp_path / "src")))
+    source.run()
+    proc = train_cli(
+        tmp_path / "timed", "--episodes", 4, "--input-time", "--init-from", source.checkpoint_path
+    )
+    assert proc.returncode == 2
+    assert "inputs.time = False, this run True" in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1
+    proc = train_cli(
+        tmp_path / "wider", "--episodes", 4, "--hidden", 24, "--init-from", source.checkpoint_path
+    )
+    assert proc.returncode == 2 and "does not fit this run's networks" in proc.stderr
+    for run in ("timed", "wider"):
+        assert not (tmp_path / run / "checkpoint.pt").exists()
+        assert not (tmp_path / run / "metrics.csv").exists()

@@ -1,0 +1,121 @@
+"""A seed ensemble: the agents of several trainings deciding together.
+
+    python -m marl.ensemble --out checkpoints/NAME.pt A.pt B.pt [C.pt ...] [--overwrite]
+
+Every agent runs each member's local Q-network on its own observation and GRU state and acts
+greedily on the members' mean Q-values: eq. (27) on the average of K estimates of the same
+Q_i, as Averaged-DQN (Anschel et al. 2017) averages snapshots of one run, here across runs.
+One run's Q-values are noisy against their action gaps, and different training seeds err
+differently, so the mean picks the better action more often. Execution stays distributed: no
+agent needs anything beyond its own input; it carries K networks and K GRU states instead of
+one. The members must observe alike (the same inputs, scheme and scenario shape); their
+network settings may differ.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from cli import ArgumentParser, run_cli
+
+# torch-backed modules are imported where they are used, so that --help answers at once.
+
+# What every member must share: what its agents observe and how they act.
+SHARED_SCENARIO_KEYS = ("num_uavs", "num_users", "power_levels", "hover_action", "sense_range")
+
+
+def member_payload(path: str | Path) -> dict[str, Any]:
+    """What an ensemble keeps of one training's checkpoint: its settings, scenario, counters
+    and the weights it deploys (the averaged ones where the run kept an average)."""
+    from marl.checkpoint import CheckpointError, load_checkpoint
+
+    data = load_checkpoint(path)
+    if "members" in data:
+        raise CheckpointError(f"{path}: already an ensemble; list its members instead")
+    try:
+        agents = data.get("average_agents", data["agents"])
+        member = {"config": data["config"], "scenario": data["scenario"], "agents": agents}
+    except KeyError as exc:
+        raise CheckpointError(f"{path}: not a usable policy checkpoint: it lacks {exc}") from None
+    return {**member, "counters": dict(data.get("counters", {})), "source": str(path)}
+
+
+def how_it_observes_and_acts(member: dict[str, Any]) -> dict[str, Any]:
+    """The settings an ensemble's members must share, by name."""
+    from env.scenario import from_dict
+    from marl.checkpoint import reading
+    from marl.config import TrainConfig
+    from marl.inputs import effective_inputs
+
+    with reading(f"{member['source']}: not a usable policy checkpoint"):
+        config, scenario = TrainConfig.from_dict(member["config"]), from_dict(member["scenario"])
+    inputs = dataclasses.asdict(effective_inputs(config))
+    return {
+        "algo": config.run.algo,
+        "scheme": config.run.scheme,
+        **{key: getattr(scenario, key) for key in SHARED_SCENARIO_KEYS},
+        **{f"inputs.{key}": value for key, value in inputs.items()},
+    }
+
+
+def first_difference(a: dict[str, Any], b: dict[str, Any]) -> tuple[str, Any, Any] | None:
+    """(setting, a's value, b's value) of the first setting in which two checkpoints'
+    agents observe or act differently (`how_it_observes_and_acts`), or None."""
+    mine, theirs = how_it_observes_and_acts(a), how_it_observes_and_acts(b)
+    return next(((k, v, theirs[k]) for k, v in mine.items() if theirs[k] != v), None)
+
+
+def check_members(members: Sequence[dict[str, Any]]) -> None:
+    """Members must observe and act alike; the first difference is named."""
+    if len(members) < 2:
+        raise ValueError(f"an ensemble needs at least 2 members, got {len(members)}")
+    first = members[0]
+    if how_it_observes_and_acts(first)["algo"] == "maddpg":
+        raise ValueError(f"{first['source']}: MADDPG's actors have no Q-values to average")
+    for member in members[1:]:
+        differ = first_difference(first, member)
+        if differ:
+            key, mine, theirs = differ
+            raise ValueError(
+                f"{member['source']}: {key} = {theirs!r} but {first['source']} has "
+                f"{key} = {mine!r}; an ensemble's members must observe and act alike"
+            )
+
+
+def save_ensemble(out: str | Path, paths: Sequence[str | Path], overwrite: bool = False) -> dict:
+    """Write the ensemble of the checkpoints at `paths` to `out` (atomically) and return it."""
+    from marl.checkpoint import save_checkpoint
+
+    out = Path(out)
+    if out.exists() and not overwrite:
+        raise ValueError(f"--out: {out} exists (pass --overwrite to replace it)")
+    members = [member_payload(p) for p in paths]
+    check_members(members)
+    keys = {k for m in members for k in m["counters"]}
+    counters = {k: sum(m["counters"].get(k, 0) for m in members) for k in sorted(keys)}
+    payload = {"members": members, "counters": counters}
+    save_checkpoint(out, payload)
+    return payload
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = ArgumentParser(prog="python -m marl.ensemble", description=__doc__.split("\n\n")[0])
+    parser.add_argument("checkpoints", nargs="+", help="the members: checkpoints of marl.train")
+    parser.add_argument("--out", required=True, help="where the ensemble checkpoint goes")
+    parser.add_argument("--overwrite", action="store_true", help="replace --out if it exists")
+    args = parser.parse_args(argv)
+    payload = save_ensemble(args.out, args.checkpoints, args.overwrite)
+    minutes = payload["counters"].get("wall_s", 0.0) / 60
+    print(
+        f"wrote {args.out}: {len(payload['members'])} members, "
+        f"{int(payload['counters'].get('episodes', 0))} training episodes and "
+        f"{minutes:.1f} training minutes in all"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(run_cli(main))
