@@ -32,7 +32,8 @@ def label(method: str) -> str:
     text = method.replace("hc_qmix_", "HC-QMIX ").replace("_paper", "")
     for scheme in ("fdma_tac", "tapc", "tpc", "tc"):
         text = text.replace(scheme, scheme.upper().replace("_", "-"))
-    return text.replace("_fc", ", paper method").replace("_full_sensing", ", full sensing")
+    text = text.replace("_fc", ", paper method").replace("_full_sensing", ", full sensing")
+    return text.replace("_ensemble", ", seed ensemble")
 
 
 def _save(fig, path: str | Path) -> Path:

@@ -14,7 +14,9 @@ network settings may differ.
 
 from __future__ import annotations
 
+import csv
 import dataclasses
+import os
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -98,7 +100,31 @@ def save_ensemble(out: str | Path, paths: Sequence[str | Path], overwrite: bool 
     counters = {k: sum(m["counters"].get(k, 0) for m in members) for k in sorted(keys)}
     payload = {"members": members, "counters": counters}
     save_checkpoint(out, payload)
+    write_members_log(out.with_suffix(".metrics.csv"), paths)
     return payload
+
+
+def write_members_log(out: Path, paths: Sequence[str | Path]) -> None:
+    """The ensemble's training log: each member's run log (the metrics.csv beside its
+    checkpoint) under a first column naming the member, written whole or not at all; none if
+    a member's run directory holds no log."""
+    logs = [Path(p).parent / "metrics.csv" for p in paths]
+    if not all(log.is_file() for log in logs):
+        return
+    fields, tables = ["member"], []
+    for log in logs:
+        with open(log, newline="") as f:
+            reader = csv.DictReader(f)
+            tables.append(list(reader))
+            # The union of the columns, in their order (an older log has fewer).
+            fields += [c for c in reader.fieldnames or () if c not in fields]
+    tmp = out.with_name(f".{out.name}.tmp")
+    with open(tmp, "w", newline="") as f:
+        writer = csv.DictWriter(f, fields)
+        writer.writeheader()
+        for path, rows in zip(paths, tables, strict=True):
+            writer.writerows({"member": str(path), **row} for row in rows)
+    os.replace(tmp, out)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

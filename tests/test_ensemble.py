@@ -1,6 +1,7 @@
 """Seed ensembles (`marl.ensemble`): the mean of the members' Q-values decides, in torch and in
 the numpy executor; members that observe differently are refused by name."""
 
+import csv
 import json
 
 import numpy as np
@@ -82,6 +83,12 @@ def test_the_command_writes_an_ensemble_that_marl_evaluate_plays(runs, tmp_path)
     proc = run_module("marl.ensemble", "--out", out, runs["a"], runs["b"])
     assert proc.returncode == 0, proc.stderr
     assert "2 members, 16 training episodes" in proc.stdout
+    # Its log is the members' logs, each row under the member it comes from.
+    members = [list(csv.DictReader(open(runs[k].parent / "metrics.csv"))) for k in "ab"]
+    log = list(csv.DictReader(open(out.with_suffix(".metrics.csv"))))
+    expected = [str(runs[k]) for k, rows in zip("ab", members, strict=True) for _ in rows]
+    assert [r["member"] for r in log] == expected
+    assert [r["episodes"] for r in log] == [r["episodes"] for rows in members for r in rows]
     ev = run_module(
         "marl.evaluate",
         "--checkpoint",
