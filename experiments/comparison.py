@@ -216,7 +216,7 @@ def format_table(c: Comparison) -> str:
     for m in marl:
         e = c.summary[m]
         tr = e["training"]
-        members = tr.get("members", 1)
+        members = tr["members"]
         kind, spent = f"{tr['algo']} {tr['scheme']}", f"{tr['minutes']:.0f} min"
         if members > 1:
             kind, spent = f"{kind}, a seed ensemble of {members} trainings", f"{spent} in all"

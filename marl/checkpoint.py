@@ -122,6 +122,12 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
     return data
 
 
+def deployed_agents(data: dict[str, Any]) -> dict[str, Any]:
+    """The agent weights a checkpoint deploys: the averaged ones where its run kept an average
+    (--average-from-slots; the ones it validated), else the online agents."""
+    return data["average_agents"] if "average_agents" in data else data["agents"]
+
+
 @contextlib.contextmanager
 def reading(what: str):
     """Turn what goes wrong while loading a checkpoint's content into one CheckpointError

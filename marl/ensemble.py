@@ -32,16 +32,14 @@ SHARED_SCENARIO_KEYS = ("num_uavs", "num_users", "power_levels", "hover_action",
 def member_payload(path: str | Path) -> dict[str, Any]:
     """What an ensemble keeps of one training's checkpoint: its settings, scenario, counters
     and the weights it deploys (the averaged ones where the run kept an average)."""
-    from marl.checkpoint import CheckpointError, load_checkpoint
+    from marl.checkpoint import CheckpointError, deployed_agents, load_checkpoint, reading
 
     data = load_checkpoint(path)
     if "members" in data:
         raise CheckpointError(f"{path}: already an ensemble; list its members instead")
-    try:
-        agents = data.get("average_agents", data["agents"])
-        member = {"config": data["config"], "scenario": data["scenario"], "agents": agents}
-    except KeyError as exc:
-        raise CheckpointError(f"{path}: not a usable policy checkpoint: it lacks {exc}") from None
+    with reading(f"{path}: not a usable policy checkpoint"):
+        member = {"config": data["config"], "scenario": data["scenario"]}
+        member["agents"] = deployed_agents(data)
     return {**member, "counters": dict(data.get("counters", {})), "source": str(path)}
 
 
@@ -63,10 +61,9 @@ def how_it_observes_and_acts(member: dict[str, Any]) -> dict[str, Any]:
     }
 
 
-def first_difference(a: dict[str, Any], b: dict[str, Any]) -> tuple[str, Any, Any] | None:
-    """(setting, a's value, b's value) of the first setting in which two checkpoints'
-    agents observe or act differently (`how_it_observes_and_acts`), or None."""
-    mine, theirs = how_it_observes_and_acts(a), how_it_observes_and_acts(b)
+def first_difference(mine: dict[str, Any], theirs: dict[str, Any]) -> tuple[str, Any, Any] | None:
+    """(setting, my value, their value) of the first setting in which two
+    `how_it_observes_and_acts` differ, or None."""
     return next(((k, v, theirs[k]) for k, v in mine.items() if theirs[k] != v), None)
 
 
@@ -74,11 +71,11 @@ def check_members(members: Sequence[dict[str, Any]]) -> None:
     """Members must observe and act alike; the first difference is named."""
     if len(members) < 2:
         raise ValueError(f"an ensemble needs at least 2 members, got {len(members)}")
-    first = members[0]
-    if how_it_observes_and_acts(first)["algo"] == "maddpg":
+    first, reference = members[0], how_it_observes_and_acts(members[0])
+    if reference["algo"] == "maddpg":
         raise ValueError(f"{first['source']}: MADDPG's actors have no Q-values to average")
     for member in members[1:]:
-        differ = first_difference(first, member)
+        differ = first_difference(reference, how_it_observes_and_acts(member))
         if differ:
             key, mine, theirs = differ
             raise ValueError(

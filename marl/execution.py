@@ -16,7 +16,7 @@ import torch
 
 from env import Metrics, Plan, Scenario, UplinkEnv, evaluate_plan
 from env.scenario import from_dict
-from marl.checkpoint import load_checkpoint, reading
+from marl.checkpoint import deployed_agents, load_checkpoint, reading
 from marl.config import TrainConfig
 from marl.deploy import NumpyAgent, NumpyEnsemble
 from marl.inputs import AgentInputs, effective_inputs
@@ -51,8 +51,7 @@ def load_policy(path: str | Path) -> Policy:
         for member in members:
             learner = TrainConfig.from_dict(member["config"]).learner
             agents = build_agents(inputs, env.layout, learner)
-            # A run with --average-from-slots ships its averaged weights (the ones it validated).
-            agents.load_state_dict(member.get("average_agents", member["agents"]))
+            agents.load_state_dict(deployed_agents(member))
             nets.append(agents.eval())
     team = Team(nets[0], inputs.inputs) if len(nets) == 1 else EnsembleTeam(nets, inputs.inputs)
     return Policy(team, config, trained_on, dict(data.get("counters", {})))

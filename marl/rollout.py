@@ -65,6 +65,18 @@ class Actor(Protocol):
     ) -> tuple[dict[str, torch.Tensor], dict[str, Any]]: ...
 
 
+def greedy_actions(step, kinds, obs, avail, hidden, epsilon, generator):
+    """Each type's actions, greedy on its Q-values (eq. (27)) or epsilon-greedy, from
+    `step(kind, x [B*N, D], hidden) -> (q [B*N, A], new hidden)`; (actions, new hidden)."""
+    actions, new_hidden = {}, {}
+    for kind in kinds:
+        b, n, d = obs[kind].shape
+        q, new_hidden[kind] = step(kind, obs[kind].reshape(b * n, d), hidden[kind])
+        q = q.view(b, n, -1).masked_fill(~avail[kind], -torch.inf)
+        actions[kind] = explore(q.argmax(-1), avail[kind], epsilon, generator)
+    return actions, new_hidden
+
+
 class Team:
     """The deployed policy: per-type Q-networks acting greedily (eq. (27)) or epsilon-greedily."""
 
@@ -87,13 +99,11 @@ class Team:
         generator: torch.Generator | None = None,
     ) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:
         """obs [B, N, D] per type -> (actions [B, N], new hidden) per type."""
-        actions, new_hidden = {}, {}
-        for kind, net in self.agents.items():
-            b, n, d = obs[kind].shape
-            q, new_hidden[kind] = net.step(obs[kind].reshape(b * n, d), hidden[kind])
-            q = q.view(b, n, -1).masked_fill(~avail[kind], -torch.inf)
-            actions[kind] = explore(q.argmax(-1), avail[kind], epsilon, generator)
-        return actions, new_hidden
+        return greedy_actions(self.q_step, self.kinds, obs, avail, hidden, epsilon, generator)
+
+    def q_step(self, kind: str, x: torch.Tensor, hidden: torch.Tensor):
+        """(Q-values, new hidden) of the `kind` network for inputs x [B, D]."""
+        return self.agents[kind].step(x, hidden)
 
 
 class EnsembleTeam:
@@ -120,18 +130,12 @@ class EnsembleTeam:
         generator: torch.Generator | None = None,
     ) -> tuple[dict[str, torch.Tensor], dict[str, list[torch.Tensor]]]:
         """obs [B, N, D] per type -> (actions [B, N], new hidden) per type."""
-        actions, new_hidden = {}, {}
-        for kind in self.kinds:
-            b, n, d = obs[kind].shape
-            steps = [
-                m[kind].step(obs[kind].reshape(b * n, d), h)
-                for m, h in zip(self.members, hidden[kind], strict=True)
-            ]
-            new_hidden[kind] = [h for _, h in steps]
-            q = torch.stack([q for q, _ in steps]).mean(0).view(b, n, -1)
-            q = q.masked_fill(~avail[kind], -torch.inf)
-            actions[kind] = explore(q.argmax(-1), avail[kind], epsilon, generator)
-        return actions, new_hidden
+        return greedy_actions(self.q_step, self.kinds, obs, avail, hidden, epsilon, generator)
+
+    def q_step(self, kind: str, x: torch.Tensor, hidden: list[torch.Tensor]):
+        """(the members' mean Q-values, each member's new hidden) for inputs x [B, D]."""
+        steps = [m[kind].step(x, h) for m, h in zip(self.members, hidden, strict=True)]
+        return torch.stack([q for q, _ in steps]).mean(0), [h for _, h in steps]
 
 
 class RuleActor:

@@ -24,6 +24,7 @@ from env.scenario import to_dict
 from marl.buffer import EpisodeBuffer, check_window
 from marl.checkpoint import (
     CheckpointError,
+    deployed_agents,
     load_checkpoint,
     reading,
     rng_state,
@@ -31,7 +32,7 @@ from marl.checkpoint import (
     set_rng_state,
 )
 from marl.config import TrainConfig
-from marl.ensemble import first_difference
+from marl.ensemble import first_difference, how_it_observes_and_acts
 from marl.inputs import AgentInputs, effective_inputs
 from marl.learner import ValueDecompositionLearner, build_agents, build_mixer
 from marl.maddpg import MADDPGLearner
@@ -249,14 +250,19 @@ class Trainer:
         if "members" in data:
             raise CheckpointError(f"--init-from: {path} is an ensemble; name one of its members")
         mine = {"config": self.config.to_dict(), "scenario": to_dict(self.scenario)}
-        differ = first_difference({**data, "source": path}, {**mine, "source": "this run"})
+        differ = first_difference(
+            how_it_observes_and_acts({**data, "source": path}),
+            how_it_observes_and_acts({**mine, "source": "this run"}),
+        )
         if differ:
-            key, theirs, value = differ
-            raise ValueError(f"--init-from: {path} has {key} = {theirs!r}, this run {value!r}")
+            key, source_value, value = differ
+            raise ValueError(
+                f"--init-from: {path} has {key} = {source_value!r}, this run {value!r}"
+            )
         learner = self.learner
         with reading(f"--init-from: {path} does not fit this run's networks"):
             for nets in (learner.agents, learner.target_agents):
-                nets.load_state_dict(data.get("average_agents", data["agents"]))
+                nets.load_state_dict(deployed_agents(data))
             for mixer in (learner.mixer, learner.target_mixer):
                 mixer.load_state_dict(data["mixer"])
         print(f"started from the weights of {path}", file=sys.stderr, flush=True)
