@@ -5,8 +5,12 @@ The model packages themselves never need it."""
 from __future__ import annotations
 
 import argparse
+import csv
+import io
+import os
 import sys
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:  # this module stays light: --help must answer without loading torch
@@ -98,3 +102,40 @@ def format_metrics(metrics: Metrics) -> str:
     else:
         lines.append("violations                          none")
     return "\n".join(lines)
+
+
+def field_help(kind: type) -> dict[str, str]:
+    """The docstring under each field of a config dataclass, for --help."""
+    import ast
+    import inspect
+
+    tree = ast.parse(inspect.getsource(kind))
+    body = tree.body[0].body
+    out = {}
+    for node, nxt in zip(body, body[1:], strict=False):
+        if isinstance(node, ast.AnnAssign) and isinstance(nxt, ast.Expr):
+            if isinstance(nxt.value, ast.Constant) and isinstance(nxt.value.value, str):
+                out[node.target.id] = " ".join(nxt.value.value.split())
+    return out
+
+
+def write_atomic(path: str | Path, text: str) -> None:
+    """Write `text` whole or not at all, whatever kills the process."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    with open(tmp, "w") as f:
+        f.write(text)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def csv_text(rows: list[dict]) -> str:
+    """Rows as CSV text, the columns the union of the rows' keys in the order first met."""
+    buffer = io.StringIO()
+    writer = csv.DictWriter(
+        buffer, list(dict.fromkeys(k for row in rows for k in row)), lineterminator="\n"
+    )
+    writer.writeheader()
+    writer.writerows(rows)
+    return buffer.getvalue()

@@ -130,6 +130,8 @@ def run_comparison(
             "algo": policy.config.run.algo,
             "scheme": policy.config.run.scheme,
             "members": len(policy.team.members),  # > 1: a seed ensemble, its budget summed
+            # > 0: one network distilled from a seed ensemble (marl.distill), budget summed
+            "teacher_members": policy.distillation.get("teacher_members", 0),
             "episodes": int(policy.counters.get("episodes", 0)),
             "minutes": policy.counters.get("wall_s", 0.0) / 60,
         }
@@ -218,8 +220,12 @@ def format_table(c: Comparison) -> str:
         tr = e["training"]
         members = tr["members"]
         kind, spent = f"{tr['algo']} {tr['scheme']}", f"{tr['minutes']:.0f} min"
+        teachers = tr["teacher_members"]
         if members > 1:
             kind, spent = f"{kind}, a seed ensemble of {members} trainings", f"{spent} in all"
+        elif teachers > 1:
+            kind = f"{kind}, one network distilled from a seed ensemble of {teachers} trainings"
+            spent = f"{spent} in all"
         lines.append(
             f"{m}: {kind}, trained {tr['episodes']:,} episodes in {spent}; "
             f"one BCD/SCA solve takes as long as "

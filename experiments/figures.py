@@ -33,7 +33,7 @@ def label(method: str) -> str:
     for scheme in ("fdma_tac", "tapc", "tpc", "tc"):
         text = text.replace(scheme, scheme.upper().replace("_", "-"))
     text = text.replace("_fc", ", paper method").replace("_full_sensing", ", full sensing")
-    return text.replace("_ensemble", ", seed ensemble")
+    return text.replace("_ensemble", ", seed ensemble").replace("_distilled", ", distilled")
 
 
 def _save(fig, path: str | Path) -> Path:

@@ -17,8 +17,6 @@ add up. OUT keeps its scenario and MARL budget: another budget needs another fol
 
 from __future__ import annotations
 
-import csv
-import io
 import json
 import statistics
 import sys
@@ -112,21 +110,12 @@ def format_table(figure: Figure, rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def _csv(rows: list[dict]) -> str:
-    buffer = io.StringIO()
-    columns = list(dict.fromkeys(key for row in rows for key in row))  # MARL rows have more
-    writer = csv.DictWriter(buffer, columns, lineterminator="\n")
-    writer.writeheader()
-    writer.writerows(rows)
-    return buffer.getvalue()
-
-
 def write_outputs(
     out: Path, figure: Figure, manifest: dict, results: dict[str, dict], rows: list[dict]
 ) -> dict[str, Path]:
     """summary.csv, layouts.csv, summary.json and figN.png in `out` (each written whole)."""
+    from cli import csv_text, write_atomic
     from experiments import figures
-    from experiments.sweep_tasks import write_atomic
 
     files = {"summary_csv": out / "summary.csv", "layouts_csv": out / "layouts.csv"}
     per_layout = [
@@ -147,8 +136,8 @@ def write_outputs(
     ]
     failures = {k: r["error"] for k, r in results.items() if r["status"] != "ok"}
     if rows:
-        write_atomic(files["summary_csv"], _csv(rows))
-        write_atomic(files["layouts_csv"], _csv(per_layout))
+        write_atomic(files["summary_csv"], csv_text(rows))
+        write_atomic(files["layouts_csv"], csv_text(per_layout))
     files["json"] = out / "summary.json"
     summary = {**manifest, "parameter": figure.parameter, "rows": rows, "failures": failures}
     write_atomic(files["json"], json.dumps(summary, indent=1))
@@ -284,9 +273,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.address and args.backend != "ray":
         raise ValueError("--address: only with --backend ray")
 
+    from cli import write_atomic
     from env.scenario import load_scenario, to_dict
     from experiments.sweep_backends import check_address
-    from experiments.sweep_tasks import SweepContext, load_results, write_atomic, write_result
+    from experiments.sweep_tasks import SweepContext, load_results, write_result
 
     base = load_scenario(args.scenario)
     for value in values:  # a point the model refuses is one line now, before any task

@@ -21,6 +21,7 @@ from typing import Any
 
 import yaml
 
+from cli import write_atomic
 from experiments.sweep_grid import FIGURES, Task
 
 TASKS_DIR = "tasks"
@@ -179,16 +180,6 @@ def mean_of(result: dict[str, Any], metric: str) -> float:
 
 
 # ------------------------------------------------------------------------ the results folder
-def write_atomic(path: Path, text: str) -> None:
-    """Write `text` whole or not at all, whatever kills the process."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "w") as f:
-        f.write(text)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-
-
 def write_result(out: str | Path, result: dict[str, Any]) -> Path:
     """Store one result under OUT/tasks/, atomically."""
     path = Path(out) / TASKS_DIR / f"{result['key']}.json"

@@ -10,6 +10,7 @@ fields carry the prefix `--input-`).
 from __future__ import annotations
 
 import dataclasses
+import os
 from typing import Any
 
 ALGOS = ("hc_qmix", "qmix", "vdn", "idqn", "maddpg")
@@ -350,3 +351,62 @@ def _at_least_one(settings: Any, names: tuple[str, ...]) -> None:
     for name in names:
         if getattr(settings, name) < 1:
             raise ValueError(f"{_flag(name)}: must be >= 1, got {getattr(settings, name)}")
+
+
+@dataclasses.dataclass
+class DistillConfig:
+    """The settings of `python -m marl.distill` (policy distillation)."""
+
+    teacher: str
+    """the policy to imitate: an ensemble of marl.ensemble (or any policy checkpoint)"""
+    student: str
+    """the checkpoint the student starts from: its settings, weights and mixer"""
+    out: str
+    """where the distilled checkpoint goes"""
+    rounds: int = 10
+    """rounds of data collection, each followed by `updates` updates and a validation"""
+    episodes: int = 256
+    """training episodes played per round (round 0 by the teacher, later ones by the student)"""
+    updates: int = 200
+    """student updates per round, each on `batch_episodes` whole stored episodes"""
+    batch_episodes: int = 16
+    """episodes in one update (whole episodes: the GRU runs from each one's start)"""
+    buffer_episodes: int = 2000
+    """the most recent episodes kept for training (older rounds' episodes drop out)"""
+    temperature: float = 0.01
+    """TAU of the softmax over Q / TAU: about the teacher's median gap between its best and
+    second-best Q-value (0.009 for GUs, 0.024 for UAVs in the shipped ensemble)"""
+    lr: float = 1e-4
+    """Adam learning rate"""
+    grad_clip: float = 10.0
+    """the gradient's largest norm"""
+    epsilon: float = 0.05
+    """exploration of the student's rounds (states just off its own path)"""
+    num_envs: int = 32
+    """episodes collected at once"""
+    validation_episodes: int = 100
+    """validation layouts (seeds 0.. of the validation stream) scored after every round"""
+    seed: int = 0
+    """seeds torch and the stream of training layouts (seed x 2^32 + episode)"""
+    threads: int = 0
+    """torch CPU threads (0 = torch's default)"""
+    overwrite: bool = False
+    """replace --out if it exists"""
+
+    def validate(self) -> None:
+        counts = ("rounds", "episodes", "updates", "batch_episodes", "num_envs")
+        _at_least_one(self, (*counts, "validation_episodes"))
+        if self.buffer_episodes < self.batch_episodes:
+            raise ValueError(
+                f"--buffer-episodes: must be >= --batch-episodes ({self.batch_episodes}), "
+                f"got {self.buffer_episodes}"
+            )
+        for name in ("temperature", "lr", "grad_clip"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{_flag(name)}: must be > 0, got {getattr(self, name)}")
+        if not 0 <= self.epsilon <= 1:
+            raise ValueError(f"--epsilon: must be in [0, 1], got {self.epsilon}")
+        if not 0 <= self.seed < 2**31:
+            raise ValueError(f"--seed: must be in [0, 2^31), got {self.seed}")
+        if os.path.exists(self.out) and not self.overwrite:
+            raise ValueError(f"--out: {self.out} exists (pass --overwrite to replace it)")

@@ -16,12 +16,11 @@ from __future__ import annotations
 
 import csv
 import dataclasses
-import os
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from cli import ArgumentParser, run_cli
+from cli import ArgumentParser, csv_text, run_cli, write_atomic
 
 # torch-backed modules are imported where they are used, so that --help answers at once.
 
@@ -103,25 +102,17 @@ def save_ensemble(out: str | Path, paths: Sequence[str | Path], overwrite: bool 
 
 def write_members_log(out: Path, paths: Sequence[str | Path]) -> None:
     """The ensemble's training log: each member's run log (the metrics.csv beside its
-    checkpoint) under a first column naming the member, written whole or not at all; none if
-    a member's run directory holds no log."""
+    checkpoint) under a first column naming the member, written whole or not at all; none
+    (and no older one left in its place) if a member's run directory holds no log."""
     logs = [Path(p).parent / "metrics.csv" for p in paths]
     if not all(log.is_file() for log in logs):
+        out.unlink(missing_ok=True)
         return
-    fields, tables = ["member"], []
-    for log in logs:
+    rows = []
+    for path, log in zip(paths, logs, strict=True):
         with open(log, newline="") as f:
-            reader = csv.DictReader(f)
-            tables.append(list(reader))
-            # The union of the columns, in their order (an older log has fewer).
-            fields += [c for c in reader.fieldnames or () if c not in fields]
-    tmp = out.with_name(f".{out.name}.tmp")
-    with open(tmp, "w", newline="") as f:
-        writer = csv.DictWriter(f, fields)
-        writer.writeheader()
-        for path, rows in zip(paths, tables, strict=True):
-            writer.writerows({"member": str(path), **row} for row in rows)
-    os.replace(tmp, out)
+            rows += [{"member": str(path), **row} for row in csv.DictReader(f)]
+    write_atomic(out, csv_text(rows))
 
 
 def main(argv: Sequence[str] | None = None) -> int:

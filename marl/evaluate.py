@@ -73,6 +73,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         report.update(summarize(results), checkpoint=args.checkpoint, rule_for=args.rule_for)
         report.update(algo=policy.config.run.algo, scheme=policy.config.run.scheme)
         report["members"] = len(policy.team.members)  # > 1: a seed ensemble (marl.ensemble)
+        report["distilled_from"] = policy.distillation.get("teacher")  # marl.distill's teacher
         report["latency"] = decision_latency(policy, scenario)
     report["seeds"] = [seeds[0], seeds[-1]]
     if args.save_plans:

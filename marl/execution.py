@@ -33,6 +33,8 @@ class Policy:
     trained_on: Scenario
     counters: dict[str, float] = dataclasses.field(default_factory=dict)
     """the training budget it took: episodes, updates, wall_s (seconds)"""
+    distillation: dict = dataclasses.field(default_factory=dict)
+    """for a policy of `marl.distill`: its teacher, settings and rounds (else empty)"""
 
     def make_env(self, scenario: Scenario, num_envs: int) -> UplinkEnv:
         return UplinkEnv(scenario, num_envs, self.config.run.scheme)
@@ -54,7 +56,8 @@ def load_policy(path: str | Path) -> Policy:
             agents.load_state_dict(deployed_agents(member))
             nets.append(agents.eval())
     team = Team(nets[0], inputs.inputs) if len(nets) == 1 else EnsembleTeam(nets, inputs.inputs)
-    return Policy(team, config, trained_on, dict(data.get("counters", {})))
+    counters, distillation = dict(data.get("counters", {})), dict(data.get("distillation", {}))
+    return Policy(team, config, trained_on, counters, distillation)
 
 
 def check_compatible(policy: Policy, scenario: Scenario) -> None:

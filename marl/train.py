@@ -13,34 +13,20 @@ a resumed run refills it before updating again.
 from __future__ import annotations
 
 import argparse
-import ast
 import dataclasses
-import inspect
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from cli import ArgumentParser, run_cli
+from cli import ArgumentParser, field_help, run_cli
 from marl.config import GROUPS, TrainConfig
-
-
-def _field_help(kind: type) -> dict[str, str]:
-    """The docstring under each field of a config dataclass, for --help."""
-    tree = ast.parse(inspect.getsource(kind))
-    body = tree.body[0].body
-    out = {}
-    for node, nxt in zip(body, body[1:], strict=False):
-        if isinstance(node, ast.AnnAssign) and isinstance(nxt, ast.Expr):
-            if isinstance(nxt.value, ast.Constant) and isinstance(nxt.value.value, str):
-                out[node.target.id] = " ".join(nxt.value.value.split())
-    return out
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = ArgumentParser(prog="python -m marl.train", description=__doc__.split("\n\n")[0])
     for group, kind in GROUPS.items():
         section = parser.add_argument_group(group)
-        helps = _field_help(kind)
+        helps = field_help(kind)
         prefix = "input-" if group == "inputs" else ""
         for field in dataclasses.fields(kind):
             flag = "--" + prefix + field.name.replace("_", "-")

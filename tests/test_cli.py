@@ -15,6 +15,7 @@ COMMANDS = [
     "marl.train",
     "marl.evaluate",
     "marl.ensemble",
+    "marl.distill",
     "solvers.bcd_sca",
     "experiments.compare",
     "experiments.curves",

@@ -132,3 +132,17 @@ def test_an_existing_file_or_an_ensemble_as_member_is_refused(runs, tmp_path):
         save_ensemble(tmp_path / "nested.pt", [out, runs["a"]])
     save_ensemble(out, [runs["b"], runs["a"]], overwrite=True)
     assert out.read_bytes() != before
+
+
+def test_members_without_run_logs_leave_no_older_log_behind(runs, tmp_path):
+    out = tmp_path / "ab.pt"
+    save_ensemble(out, [runs["a"], runs["b"]])
+    assert out.with_suffix(".metrics.csv").is_file()
+    # Copies of the checkpoints, away from their run directories' logs.
+    bare = []
+    for k in "ab":
+        (tmp_path / k).mkdir()
+        bare.append(tmp_path / k / "checkpoint.pt")
+        bare[-1].write_bytes(runs[k].read_bytes())
+    save_ensemble(out, bare, overwrite=True)
+    assert not out.with_suffix(".metrics.csv").exists()
