@@ -204,3 +204,32 @@ def test_the_comparison_says_what_each_policy_is(runs, tiny, tmp_path):
     assert "one network distilled from a seed ensemble of 2 trainings" in line["dist"]
     assert "ensemble" not in line["one"]
     assert label(out.stem) == "HC-QMIX TAPC, distilled"
+
+
+def test_round_one_plays_the_teacher_and_later_rounds_the_student(runs, tmp_path):
+    from env import Split
+    from marl.rollout import run_episodes
+
+    # A learning rate too small to change a greedy choice: round 2's player is the start.
+    settings = dict(rounds=2, episodes=4, num_envs=4, updates=1, batch_episodes=4)
+    config = DistillConfig(
+        str(runs["ab"]),
+        str(runs["b"]),
+        str(tmp_path / "d.pt"),
+        lr=1e-12,
+        epsilon=0.0,
+        validation_episodes=2,
+        **settings,
+    )
+    played = [
+        r["played_gbit"] for r in distill(config, log=lambda _: None)["distillation"]["rounds"][1:]
+    ]
+    teacher, student = load_policy(runs["ab"]), load_policy(runs["b"])
+    env = student.make_env(student.trained_on, 4)
+
+    def score(policy, seed):  # the training layouts of episodes seed..seed+3 (seed 0's stream)
+        run_episodes(env, policy.team, seed=seed, split=Split.TRAIN)
+        return float(env.fairness_weighted.mean()) / 1e9
+
+    assert played == pytest.approx([score(teacher, 0), score(student, 4)])
+    assert score(teacher, 4) != pytest.approx(score(student, 4))  # the two play apart
