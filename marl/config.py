@@ -366,7 +366,8 @@ class DistillConfig:
     rounds: int = 10
     """rounds of data collection, each followed by `updates` updates and a validation"""
     episodes: int = 256
-    """training episodes played per round (round 0 by the teacher, later ones by the student)"""
+    """training episodes played per round (the first round's by the teacher, later ones' by
+    the student)"""
     updates: int = 200
     """student updates per round, each on `batch_episodes` whole stored episodes"""
     batch_episodes: int = 16

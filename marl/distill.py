@@ -8,9 +8,9 @@ networks and K GRU states on every agent. Distillation (Rusu et al. 2016, "Polic
 distillation"; DAgger, Ross et al. 2011, for the data) trains one local Q-network per type
 to give the teacher's choices: per agent and slot, the loss is the KL divergence between the
 teacher's and the student's softmax over the available actions of Q / TAU
-(`distillation_loss`). Round 0 plays the teacher on training layouts; every later round plays
-the student (epsilon-greedy) and asks the teacher what it would have done there, so the
-student learns on the states it reaches itself. Every round ends with the student scored on
+(`distillation_loss`). The first round plays the teacher on training layouts; every later
+round plays the student (epsilon-greedy) and asks the teacher what it would have done there,
+so the student learns on the states it reaches itself. Every round ends with the student scored on
 the validation layouts; the best-scoring student is written. The student starts from the
 weights another checkpoint deploys (the shipped policy, say) and keeps its settings; the
 mixer is that checkpoint's and is not trained (execution never uses it). Nothing the agents
