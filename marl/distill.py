@@ -65,9 +65,8 @@ class Distiller:
     def __init__(self, config: DistillConfig) -> None:
         import torch
 
-        from env.scenario import from_dict
-        from marl.checkpoint import load_checkpoint
-        from marl.ensemble import first_difference, how_it_observes_and_acts
+        from marl.checkpoint import load_checkpoint, reading
+        from marl.ensemble import check_alike, how_it_observes_and_acts
         from marl.execution import load_policy
         from marl.rollout import Team
 
@@ -78,23 +77,19 @@ class Distiller:
         if "members" in data:
             raise ValueError(f"--student: {config.student} is an ensemble; give one training")
         teacher_data = load_checkpoint(config.teacher)
-        reference = {**teacher_data.get("members", [teacher_data])[0], "source": config.teacher}
-        mine = how_it_observes_and_acts({**data, "source": config.student})
-        if mine["algo"] == "maddpg":
+        teacher = {**teacher_data.get("members", [teacher_data])[0], "source": config.teacher}
+        mine = {**data, "source": config.student}
+        if how_it_observes_and_acts(mine)["algo"] == "maddpg":
             raise ValueError(f"--student: {config.student}: MADDPG's actors have no Q-values")
-        differ = first_difference(mine, how_it_observes_and_acts(reference))
-        if differ:
-            key, theirs, teachers = differ
-            raise ValueError(
-                f"--student: {key} = {theirs!r} but the teacher {config.teacher} has "
-                f"{key} = {teachers!r}; the student must observe and act as the teacher"
-            )
+        why = "the student must observe and act as its teacher"
+        check_alike(teacher, how_it_observes_and_acts(teacher), mine, why)
         student = load_policy(config.student)
-        self.mixer = data["mixer"]  # kept as it is: execution never uses it
+        with reading(f"{config.student}: not a usable policy checkpoint"):
+            self.mixer = data["mixer"]  # kept as it is: execution never uses it
         self.agents = student.team.agents.train()
         self.student = Team(self.agents, student.team.inputs)
         self.config_dict, self.scenario_dict = data["config"], data["scenario"]
-        self.scenario = from_dict(data["scenario"])
+        self.scenario = student.trained_on
         self.train_env = student.make_env(self.scenario, config.num_envs)
         self.val_env = student.make_env(self.scenario, config.validation_episodes)
         self.optimizer = torch.optim.Adam(self.agents.parameters(), lr=config.lr)

@@ -66,6 +66,18 @@ def first_difference(mine: dict[str, Any], theirs: dict[str, Any]) -> tuple[str,
     return next(((k, v, theirs[k]) for k, v in mine.items() if theirs[k] != v), None)
 
 
+def check_alike(first: dict[str, Any], settings: dict[str, Any], other: dict[str, Any], why: str):
+    """`other` must observe and act as `first` (checkpoint payloads with their "source"), whose
+    `how_it_observes_and_acts` is `settings`; else the first difference, named."""
+    differ = first_difference(settings, how_it_observes_and_acts(other))
+    if differ:
+        key, mine, theirs = differ
+        raise ValueError(
+            f"{other['source']}: {key} = {theirs!r} but {first['source']} has "
+            f"{key} = {mine!r}; {why}"
+        )
+
+
 def check_members(members: Sequence[dict[str, Any]]) -> None:
     """Members must observe and act alike; the first difference is named."""
     if len(members) < 2:
@@ -74,13 +86,7 @@ def check_members(members: Sequence[dict[str, Any]]) -> None:
     if reference["algo"] == "maddpg":
         raise ValueError(f"{first['source']}: MADDPG's actors have no Q-values to average")
     for member in members[1:]:
-        differ = first_difference(reference, how_it_observes_and_acts(member))
-        if differ:
-            key, mine, theirs = differ
-            raise ValueError(
-                f"{member['source']}: {key} = {theirs!r} but {first['source']} has "
-                f"{key} = {mine!r}; an ensemble's members must observe and act alike"
-            )
+        check_alike(first, reference, member, "an ensemble's members must observe and act alike")
 
 
 def save_ensemble(out: str | Path, paths: Sequence[str | Path], overwrite: bool = False) -> dict:

@@ -1,3 +1,4 @@
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -26,6 +27,38 @@ def run_module(module: str, *args) -> subprocess.CompletedProcess:
     """Run `python -m module args...` from the repository root, as a user would."""
     command = [sys.executable, "-m", module, *map(str, args)]
     return subprocess.run(command, capture_output=True, text=True, cwd=ROOT)
+
+
+def evaluate_on_tiny(checkpoint, episodes: int = 2) -> dict:
+    """`python -m marl.evaluate --json` of a checkpoint on the tiny scenario, as a user runs it."""
+    proc = run_module(
+        "marl.evaluate",
+        "--checkpoint",
+        checkpoint,
+        "--scenario",
+        "scenarios/tiny.yaml",
+        "--episodes",
+        episodes,
+        "--json",
+    )
+    assert proc.returncode == 0, proc.stderr
+    return json.loads(proc.stdout)
+
+
+@pytest.fixture(scope="session")
+def runs(tmp_path_factory):
+    """Three tiny trainings: two that observe alike (other seeds and network sizes) and one
+    with an extra input (read only: tests write their own files elsewhere)."""
+    from marl.trainer import Trainer
+
+    root = tmp_path_factory.mktemp("runs")
+    settings = {"a": {"seed": 0}, "b": {"seed": 1, "hidden": 24}, "c": {"time": True}}
+    paths = {}
+    for name, kw in settings.items():
+        trainer = Trainer(small_config(root, episodes=8, run_dir=str(root / name), **kw))
+        trainer.run()
+        paths[name] = trainer.checkpoint_path
+    return paths
 
 
 def small_config(tmp_path, **kw) -> TrainConfig:

@@ -2,7 +2,6 @@
 validated student is what is written, and bad input is one line that writes nothing."""
 
 import csv
-import json
 
 import pytest
 import torch
@@ -10,25 +9,16 @@ import torch
 from marl.distill import DistillConfig, Distiller, distill, distillation_loss
 from marl.ensemble import save_ensemble
 from marl.execution import load_policy
-from marl.trainer import Trainer
 
-from .conftest import run_module, small_config
+from .conftest import evaluate_on_tiny, run_module
 
 
 @pytest.fixture(scope="module")
-def runs(tmp_path_factory):
-    """Tiny trainings: two that observe alike (other seeds and network sizes), their ensemble,
-    and one with an extra input."""
-    root = tmp_path_factory.mktemp("distill")
-    settings = {"a": {"seed": 0}, "b": {"seed": 1, "hidden": 24}, "c": {"time": True}}
-    paths = {}
-    for name, kw in settings.items():
-        trainer = Trainer(small_config(root, episodes=8, run_dir=str(root / name), **kw))
-        trainer.run()
-        paths[name] = trainer.checkpoint_path
-    paths["ab"] = root / "ab.pt"
-    save_ensemble(paths["ab"], [paths["a"], paths["b"]])
-    return paths
+def ensemble(runs, tmp_path_factory):
+    """The seed ensemble of tiny runs a and b: the teacher."""
+    path = tmp_path_factory.mktemp("teacher") / "ab.pt"
+    save_ensemble(path, [runs["a"], runs["b"]])
+    return path
 
 
 def test_the_loss_is_zero_only_where_the_student_ranks_as_the_teacher():
@@ -63,9 +53,9 @@ def agreement(d: Distiller, episodes: dict) -> float:
     return float(torch.cat(shares).mean())
 
 
-def test_the_student_learns_to_choose_as_the_ensemble(runs, tmp_path):
+def test_the_student_learns_to_choose_as_the_ensemble(runs, ensemble, tmp_path):
     config = DistillConfig(
-        teacher=str(runs["ab"]),
+        teacher=str(ensemble),
         student=str(runs["b"]),
         out=str(tmp_path / "d.pt"),
         episodes=16,
@@ -88,12 +78,14 @@ def test_the_student_learns_to_choose_as_the_ensemble(runs, tmp_path):
     assert after > before + 0.1 and after > 0.8, (before, after)
 
 
-def test_the_command_writes_the_best_validated_student_that_marl_evaluate_plays(runs, tmp_path):
+def test_the_command_writes_the_best_validated_student_that_marl_evaluate_plays(
+    runs, ensemble, tmp_path
+):
     out = tmp_path / "d.pt"
     proc = run_module(
         "marl.distill",
         "--teacher",
-        runs["ab"],
+        ensemble,
         "--student",
         runs["b"],
         "--out",
@@ -126,73 +118,64 @@ def test_the_command_writes_the_best_validated_student_that_marl_evaluate_plays(
     assert [int(r["episodes"]) for r in log] == [0, 8, 16, 24]
     # Re-validating the written student gives the recorded score.
     d = Distiller(
-        DistillConfig(str(runs["ab"]), str(out), str(tmp_path / "x.pt"), validation_episodes=5)
+        DistillConfig(str(ensemble), str(out), str(tmp_path / "x.pt"), validation_episodes=5)
     )
     assert d.validate(d.student) == pytest.approx(info["validation_gbit"])
     assert load_policy(out).team.members.__len__() == 1
-    ev = run_module(
-        "marl.evaluate",
-        "--checkpoint",
-        out,
-        "--scenario",
-        "scenarios/tiny.yaml",
-        "--episodes",
-        2,
-        "--json",
-    )
-    assert ev.returncode == 0, ev.stderr
-    report = json.loads(ev.stdout)
-    assert report["members"] == 1 and report["distilled_from"] == str(runs["ab"])
+    report = evaluate_on_tiny(out)
+    assert report["members"] == 1 and report["distilled_from"] == str(ensemble)
 
 
 @pytest.mark.parametrize(
     "student, extra, message",
     [
-        ("c", (), "inputs.time = True but the teacher"),
+        ("c", (), "inputs.time = True but"),
         ("ab", (), "is an ensemble; give one training"),
         ("b", ("--rounds", 0), "--rounds: must be >= 1, got 0"),
         ("b", ("--temperature", -1), "--temperature: must be > 0, got -1"),
         ("missing", (), "does not exist"),
     ],
 )
-def test_bad_input_is_one_line_and_writes_nothing(runs, tmp_path, student, extra, message):
+def test_bad_input_is_one_line_and_writes_nothing(
+    runs, ensemble, tmp_path, student, extra, message
+):
     out = tmp_path / "bad.pt"
-    path = runs.get(student, tmp_path / f"{student}.pt")
+    path = {"ab": ensemble, **runs}.get(student, tmp_path / f"{student}.pt")
     proc = run_module(
-        "marl.distill", "--teacher", runs["ab"], "--student", path, "--out", out, *extra
+        "marl.distill", "--teacher", ensemble, "--student", path, "--out", out, *extra
     )
     assert proc.returncode == 2
     assert message in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
     assert not out.exists()
 
 
-def test_an_existing_out_is_refused_unless_overwritten(runs, tmp_path):
+def test_an_existing_out_is_refused_unless_overwritten(runs, ensemble, tmp_path):
     out = tmp_path / "d.pt"
     out.write_bytes(b"keep me")
     settings = dict(
         rounds=1, episodes=4, num_envs=4, updates=1, batch_episodes=4, validation_episodes=2
     )
     with pytest.raises(ValueError, match="exists"):
-        distill(DistillConfig(str(runs["ab"]), str(runs["b"]), str(out), **settings))
+        distill(DistillConfig(str(ensemble), str(runs["b"]), str(out), **settings))
     assert out.read_bytes() == b"keep me"
     distill(
-        DistillConfig(str(runs["ab"]), str(runs["b"]), str(out), overwrite=True, **settings),
+        DistillConfig(str(ensemble), str(runs["b"]), str(out), overwrite=True, **settings),
         log=lambda _: None,
     )
     assert load_policy(out).config.learner.hidden == 24
 
 
-def test_the_comparison_says_what_each_policy_is(runs, tiny, tmp_path):
+def test_the_comparison_says_what_each_policy_is(runs, ensemble, tiny, tmp_path):
     from experiments.comparison import format_table, run_comparison
     from experiments.figures import label
 
     out = tmp_path / "hc_qmix_tapc_paper_distilled.pt"
     settings = dict(rounds=1, episodes=4, num_envs=4, updates=1, batch_episodes=4)
     distill(
-        DistillConfig(str(runs["ab"]), str(runs["b"]), str(out), validation_episodes=2, **settings),
+        DistillConfig(str(ensemble), str(runs["b"]), str(out), validation_episodes=2, **settings),
         log=lambda _: None,
     )
-    comparison = run_comparison(tiny, [0], {"ens": runs["ab"], "dist": out, "one": runs["a"]})
+    comparison = run_comparison(tiny, [0], {"ens": ensemble, "dist": out, "one": runs["a"]})
     training = {m: comparison.summary[m]["training"] for m in ("ens", "dist", "one")}
     assert [training[m]["members"] for m in ("ens", "dist", "one")] == [2, 1, 1]
     assert [training[m]["teacher_members"] for m in ("ens", "dist", "one")] == [0, 2, 0]
@@ -206,14 +189,14 @@ def test_the_comparison_says_what_each_policy_is(runs, tiny, tmp_path):
     assert label(out.stem) == "HC-QMIX TAPC, distilled"
 
 
-def test_round_one_plays_the_teacher_and_later_rounds_the_student(runs, tmp_path):
+def test_round_one_plays_the_teacher_and_later_rounds_the_student(runs, ensemble, tmp_path):
     from env import Split
     from marl.rollout import run_episodes
 
     # A learning rate too small to change a greedy choice: round 2's player is the start.
     settings = dict(rounds=2, episodes=4, num_envs=4, updates=1, batch_episodes=4)
     config = DistillConfig(
-        str(runs["ab"]),
+        str(ensemble),
         str(runs["b"]),
         str(tmp_path / "d.pt"),
         lr=1e-12,
@@ -224,7 +207,7 @@ def test_round_one_plays_the_teacher_and_later_rounds_the_student(runs, tmp_path
     played = [
         r["played_gbit"] for r in distill(config, log=lambda _: None)["distillation"]["rounds"][1:]
     ]
-    teacher, student = load_policy(runs["ab"]), load_policy(runs["b"])
+    teacher, student = load_policy(ensemble), load_policy(runs["b"])
     env = student.make_env(student.trained_on, 4)
 
     def score(policy, seed):  # the training layouts of episodes seed..seed+3 (seed 0's stream)

@@ -2,7 +2,6 @@
 the numpy executor; members that observe differently are refused by name."""
 
 import csv
-import json
 
 import numpy as np
 import pytest
@@ -11,23 +10,8 @@ import torch
 from marl.deploy import NumpyEnsemble
 from marl.ensemble import save_ensemble
 from marl.execution import load_policy, rollout_plans
-from marl.trainer import Trainer
 
-from .conftest import run_module, small_config
-
-
-@pytest.fixture(scope="module")
-def runs(tmp_path_factory):
-    """Three tiny trainings: two that observe alike (other seeds and network sizes) and one
-    with an extra input."""
-    root = tmp_path_factory.mktemp("members")
-    settings = {"a": {"seed": 0}, "b": {"seed": 1, "hidden": 24}, "c": {"time": True}}
-    paths = {}
-    for name, kw in settings.items():
-        trainer = Trainer(small_config(root, episodes=8, run_dir=str(root / name), **kw))
-        trainer.run()
-        paths[name] = trainer.checkpoint_path
-    return paths
+from .conftest import evaluate_on_tiny, run_module
 
 
 def test_an_ensemble_of_one_run_twice_plays_that_run(runs, tiny, tmp_path):
@@ -89,18 +73,7 @@ def test_the_command_writes_an_ensemble_that_marl_evaluate_plays(runs, tmp_path)
     expected = [str(runs[k]) for k, rows in zip("ab", members, strict=True) for _ in rows]
     assert [r["member"] for r in log] == expected
     assert [r["episodes"] for r in log] == [r["episodes"] for rows in members for r in rows]
-    ev = run_module(
-        "marl.evaluate",
-        "--checkpoint",
-        out,
-        "--scenario",
-        "scenarios/tiny.yaml",
-        "--episodes",
-        2,
-        "--json",
-    )
-    assert ev.returncode == 0, ev.stderr
-    report = json.loads(ev.stdout)
+    report = evaluate_on_tiny(out)
     assert report["members"] == 2 and report["latency"]["numpy_team_slot_us"] > 0
 
 
