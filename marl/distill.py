@@ -65,9 +65,10 @@ class Distiller:
     def __init__(self, config: DistillConfig) -> None:
         import torch
 
+        from env.scenario import to_dict
         from marl.checkpoint import load_checkpoint, reading
         from marl.ensemble import check_alike, how_it_observes_and_acts
-        from marl.execution import load_policy
+        from marl.execution import load_policy, policy_from
         from marl.rollout import Team
 
         config.validate()
@@ -76,14 +77,18 @@ class Distiller:
         data = load_checkpoint(config.student)
         if "members" in data:
             raise ValueError(f"--student: {config.student} is an ensemble; give one training")
-        teacher_data = load_checkpoint(config.teacher)
-        teacher = {**teacher_data.get("members", [teacher_data])[0], "source": config.teacher}
         mine = {**data, "source": config.student}
         if how_it_observes_and_acts(mine)["algo"] == "maddpg":
             raise ValueError(f"--student: {config.student}: MADDPG's actors have no Q-values")
+        # How the teacher (its first member, for an ensemble) observes and acts.
+        teacher = {
+            "config": self.teacher.config.to_dict(),
+            "scenario": to_dict(self.teacher.trained_on),
+            "source": config.teacher,
+        }
         why = "the student must observe and act as its teacher"
         check_alike(teacher, how_it_observes_and_acts(teacher), mine, why)
-        student = load_policy(config.student)
+        student = policy_from(data, config.student)
         with reading(f"{config.student}: not a usable policy checkpoint"):
             self.mixer = data["mixer"]  # kept as it is: execution never uses it
         self.agents = student.team.agents.train()

@@ -42,7 +42,11 @@ class Policy:
 
 def load_policy(path: str | Path) -> Policy:
     """A checkpoint of `marl.train`, or an ensemble of several (`marl.ensemble`)."""
-    data = load_checkpoint(path)
+    return policy_from(load_checkpoint(path), path)
+
+
+def policy_from(data: dict, path: str | Path) -> Policy:
+    """The policy of a checkpoint's payload already loaded from `path` (`load_checkpoint`)."""
     members = data.get("members", [data])
     with reading(f"{path}: not a usable policy checkpoint"):
         config = TrainConfig.from_dict(members[0]["config"])
