@@ -159,18 +159,23 @@ class NumpyAgent:
 
 
 class NumpyEnsemble:
-    """A seed ensemble's agent (`marl.ensemble`) in numpy: every member's network on the same
-    observation, each with its own hidden state, and the greedy action on their mean Q-values."""
+    """A seed ensemble's agent (`marl.ensemble`) in numpy: every member's network on its own
+    columns of the input (`reads`, as `marl.rollout.EnsembleTeam`'s; None: all of them), each
+    with its own hidden state, and the greedy action on their mean Q-values."""
 
-    def __init__(self, nets) -> None:
+    def __init__(self, nets, reads=None) -> None:
         self.members = [NumpyAgent(net) for net in nets]
+        self.reads = [None if r is None else r.numpy() for r in reads or [None] * len(nets)]
 
     def initial_state(self) -> list[np.ndarray]:
         return [m.initial_state() for m in self.members]
 
     def step(self, obs: np.ndarray, h: list[np.ndarray]) -> tuple[np.ndarray, list[np.ndarray]]:
         """(mean Q-values [A], each member's new hidden [H])."""
-        steps = [m.step(obs, hi) for m, hi in zip(self.members, h, strict=True)]
+        steps = [
+            m.step(obs if r is None else obs[r], hi)
+            for m, r, hi in zip(self.members, self.reads, h, strict=True)
+        ]
         return np.mean([q for q, _ in steps], 0), [hi for _, hi in steps]
 
     def act(self, obs: np.ndarray, h: list[np.ndarray]) -> tuple[int, list[np.ndarray]]:

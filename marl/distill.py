@@ -53,8 +53,12 @@ def team_q_values(team, obs):
     import torch
 
     from marl.learner import agent_q_values
+    from marl.rollout import member_input
 
-    qs = [agent_q_values(member, obs) for member in team.members]
+    qs = [
+        agent_q_values(member, {k: member_input(x, read[k]) for k, x in obs.items()})
+        for member, read in zip(team.members, team.reads, strict=True)
+    ]
     return {k: torch.stack([q[k] for q in qs]).mean(0) for k in team.kinds}
 
 

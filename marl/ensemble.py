@@ -8,8 +8,10 @@ Q_i, as Averaged-DQN (Anschel et al. 2017) averages snapshots of one run, here a
 One run's Q-values are noisy against their action gaps, and different training seeds err
 differently, so the mean picks the better action more often. Execution stays distributed: no
 agent needs anything beyond its own input; it carries K networks and K GRU states instead of
-one. The members must observe alike (the same inputs, scheme and scenario shape); their
-network settings may differ.
+one. The members must act alike (the same algorithm, scheme and scenario shape) and observe
+with the same sensing range; their inputs may differ in the extras an agent adds
+(`marl.config.InputConfig`'s flags, e.g. a GU's own service): the ensemble's agents build
+every extra any member takes and each member reads its own. Their network settings may differ.
 """
 
 from __future__ import annotations
@@ -85,8 +87,12 @@ def check_members(members: Sequence[dict[str, Any]]) -> None:
     first, reference = members[0], how_it_observes_and_acts(members[0])
     if reference["algo"] == "maddpg":
         raise ValueError(f"{first['source']}: MADDPG's actors have no Q-values to average")
+    # An extra input one member takes and another does not is built for both (`union_inputs`).
+    shared = {
+        k: v for k, v in reference.items() if not (k.startswith("inputs.") and isinstance(v, bool))
+    }
     for member in members[1:]:
-        check_alike(first, reference, member, "an ensemble's members must observe and act alike")
+        check_alike(first, shared, member, "an ensemble's members must observe and act alike")
 
 
 def save_ensemble(out: str | Path, paths: Sequence[str | Path], overwrite: bool = False) -> dict:

@@ -19,7 +19,7 @@ from env.scenario import from_dict
 from marl.checkpoint import deployed_agents, load_checkpoint, reading
 from marl.config import TrainConfig
 from marl.deploy import NumpyAgent, NumpyEnsemble
-from marl.inputs import AgentInputs, effective_inputs
+from marl.inputs import AgentInputs, columns, effective_inputs, union_inputs
 from marl.learner import build_agents
 from marl.rollout import Actor, EnsembleTeam, RuleActor, SwappedTeam, Team, run_episodes
 
@@ -49,17 +49,21 @@ def policy_from(data: dict, path: str | Path) -> Policy:
     """The policy of a checkpoint's payload already loaded from `path` (`load_checkpoint`)."""
     members = data.get("members", [data])
     with reading(f"{path}: not a usable policy checkpoint"):
-        config = TrainConfig.from_dict(members[0]["config"])
+        configs = [TrainConfig.from_dict(member["config"]) for member in members]
         trained_on = from_dict(members[0]["scenario"])
-        env = UplinkEnv(trained_on, 1, config.run.scheme)
-        inputs = AgentInputs(env, effective_inputs(config))
-        nets = []
-        for member in members:
-            learner = TrainConfig.from_dict(member["config"]).learner
-            agents = build_agents(inputs, env.layout, learner)
+        env = UplinkEnv(trained_on, 1, configs[0].run.scheme)
+        # An ensemble's agents build every input any member takes; each member reads its own.
+        config = dataclasses.replace(configs[0], inputs=union_inputs([c.inputs for c in configs]))
+        team_inputs = effective_inputs(config)
+        layouts = AgentInputs(env, team_inputs).layouts
+        nets, reads = [], []
+        for member, member_config in zip(members, configs, strict=True):
+            inputs = AgentInputs(env, effective_inputs(member_config))
+            agents = build_agents(inputs, env.layout, member_config.learner)
             agents.load_state_dict(deployed_agents(member))
             nets.append(agents.eval())
-    team = Team(nets[0], inputs.inputs) if len(nets) == 1 else EnsembleTeam(nets, inputs.inputs)
+            reads.append({k: columns(layouts[k], inputs.layouts[k]) for k in agents})
+    team = Team(nets[0], team_inputs) if len(nets) == 1 else EnsembleTeam(nets, team_inputs, reads)
     counters, distillation = dict(data.get("counters", {})), dict(data.get("distillation", {}))
     return Policy(team, config, trained_on, counters, distillation)
 
@@ -135,18 +139,19 @@ def decision_latency(policy: Policy, scenario: Scenario, repeats: int = 300) -> 
     inputs = AgentInputs(env, policy.team.inputs)
     obs, _ = inputs.observe(out)
     # An ensemble's agent runs every member's network (`marl.ensemble`).
-    kinds = policy.team.kinds
-    nets = {k: [m[k] for m in policy.team.members] for k in kinds}
-    deployed = {k: NumpyAgent(n[0]) if len(n) == 1 else NumpyEnsemble(n) for k, n in nets.items()}
+    team, kinds = policy.team, policy.team.kinds
+    deployed = {
+        k: NumpyAgent(team.agents[k])
+        if len(team.members) == 1
+        else NumpyEnsemble([m[k] for m in team.members], [r[k] for r in team.reads])
+        for k in kinds
+    }
     obs = {k: obs[k][0] for k in kinds}
     obs_np = {k: obs[k].numpy() for k in kinds}
-
-    def torch_q(kind: str, x: torch.Tensor) -> torch.Tensor:
-        qs = [net.step(x, net.initial_state(1))[0] for net in nets[kind]]
-        return qs[0] if len(qs) == 1 else torch.stack(qs).mean(0)
+    one = team.initial_state(1, dict.fromkeys(kinds, 1))
 
     def torch_step(kind: str, i: int):
-        return lambda: torch_q(kind, obs[kind][i : i + 1]).argmax(-1)
+        return lambda: team.q_step(kind, obs[kind][i : i + 1], one[kind])[0].argmax(-1)
 
     def numpy_step(kind: str, i: int):
         agent = deployed[kind]

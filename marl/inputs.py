@@ -47,6 +47,33 @@ def effective_inputs(config: TrainConfig) -> InputConfig:
     return dataclasses.replace(config.inputs, agent_id=config.agent_ids)
 
 
+def union_inputs(inputs: list[InputConfig]) -> InputConfig:
+    """Every input that any of `inputs` takes: each flag on where one has it on; the other
+    settings (`relative_scale`) are the first's, which an ensemble's members share
+    (`marl.ensemble.check_members`)."""
+    flags = {
+        f.name: any(getattr(i, f.name) for i in inputs)
+        for f in dataclasses.fields(InputConfig)
+        if isinstance(getattr(inputs[0], f.name), bool)
+    }
+    return dataclasses.replace(inputs[0], **flags)
+
+
+def columns(within: VectorLayout, part: VectorLayout) -> torch.Tensor | None:
+    """The indices into an input laid out as `within` of the values of one laid out as `part`
+    (segment by segment, by name): how an agent that takes fewer inputs reads its own from
+    a larger input vector. None where the two are one layout (it reads all of it)."""
+    if part == within:
+        return None
+    indices = []
+    for name, size in part.segments:
+        where = within[name]
+        if where.stop - where.start != size:
+            raise ValueError(f"segment {name!r}: {size} values, but {where.stop - where.start}")
+        indices += range(where.start, where.stop)
+    return torch.tensor(indices, dtype=torch.long)
+
+
 class AgentInputs:
     """Builds every agent's input for one batched env, slot after slot (stateful like the env:
     `reset` with the env, `observe` each env output, `played` each slot's UAV moves)."""

@@ -77,12 +77,19 @@ def greedy_actions(step, kinds, obs, avail, hidden, epsilon, generator):
     return actions, new_hidden
 
 
+def member_input(x: torch.Tensor, read: torch.Tensor | None) -> torch.Tensor:
+    """The columns `read` of the last dimension of x (all of them for None): an ensemble
+    member's own input within the inputs of every member (`EnsembleTeam`)."""
+    return x if read is None else x[..., read]
+
+
 class Team:
     """The deployed policy: per-type Q-networks acting greedily (eq. (27)) or epsilon-greedily."""
 
     def __init__(self, agents: nn.ModuleDict, inputs: InputConfig) -> None:
         self.agents = agents
-        self.members = (agents,)  # as an `EnsembleTeam` of one
+        self.members = (agents,)  # as an `EnsembleTeam` of one, reading all its input
+        self.reads = (dict.fromkeys(agents),)
         self.inputs = inputs
         self.kinds = tuple(agents)
 
@@ -108,12 +115,20 @@ class Team:
 
 class EnsembleTeam:
     """A seed ensemble (`marl.ensemble`): agents acting greedily on the mean of the members'
-    Q-values for their own input; each member keeps its own GRU state."""
+    Q-values for their own input; each member keeps its own GRU state. `inputs` are every
+    input any member takes; `reads[i][kind]` are the columns of them member i takes (None:
+    all of them)."""
 
-    def __init__(self, members: Sequence[nn.ModuleDict], inputs: InputConfig) -> None:
+    def __init__(
+        self,
+        members: Sequence[nn.ModuleDict],
+        inputs: InputConfig,
+        reads: Sequence[dict[str, torch.Tensor | None]] | None = None,
+    ) -> None:
         self.members = tuple(members)
         self.inputs = inputs
         self.kinds = tuple(self.members[0])
+        self.reads = tuple(reads or [dict.fromkeys(self.kinds) for _ in self.members])
 
     def initial_state(self, batch: int, counts: dict[str, int]) -> dict[str, list[torch.Tensor]]:
         return {
@@ -134,7 +149,10 @@ class EnsembleTeam:
 
     def q_step(self, kind: str, x: torch.Tensor, hidden: list[torch.Tensor]):
         """(the members' mean Q-values, each member's new hidden) for inputs x [B, D]."""
-        steps = [m[kind].step(x, h) for m, h in zip(self.members, hidden, strict=True)]
+        steps = [
+            m[kind].step(member_input(x, r[kind]), h)
+            for m, r, h in zip(self.members, self.reads, hidden, strict=True)
+        ]
         return torch.stack([q for q, _ in steps]).mean(0), [h for _, h in steps]
 
 

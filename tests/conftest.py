@@ -47,12 +47,18 @@ def evaluate_on_tiny(checkpoint, episodes: int = 2) -> dict:
 
 @pytest.fixture(scope="session")
 def runs(tmp_path_factory):
-    """Three tiny trainings: two that observe alike (other seeds and network sizes) and one
-    with an extra input (read only: tests write their own files elsewhere)."""
+    """Four tiny trainings: two that observe alike (other seeds and network sizes), one with an
+    extra input and one that scales its relative positions otherwise (read only: tests write
+    their own files elsewhere)."""
     from marl.trainer import Trainer
 
     root = tmp_path_factory.mktemp("runs")
-    settings = {"a": {"seed": 0}, "b": {"seed": 1, "hidden": 24}, "c": {"time": True}}
+    settings = {
+        "a": {"seed": 0},
+        "b": {"seed": 1, "hidden": 24},
+        "c": {"time": True},
+        "d": {"relative_scale": "sense"},
+    }
     paths = {}
     for name, kw in settings.items():
         trainer = Trainer(small_config(root, episodes=8, run_dir=str(root / name), **kw))

@@ -6,9 +6,11 @@ import csv
 import pytest
 import torch
 
-from marl.distill import DistillConfig, Distiller, distill, distillation_loss
+from env import UplinkEnv
+from marl.distill import DistillConfig, Distiller, distill, distillation_loss, team_q_values
 from marl.ensemble import save_ensemble
 from marl.execution import load_policy
+from marl.inputs import AgentInputs
 
 from .conftest import evaluate_on_tiny, run_module
 
@@ -36,6 +38,28 @@ def test_the_loss_is_zero_only_where_the_student_ranks_as_the_teacher():
     # Unavailable actions do not count, whatever values they hold.
     far = torch.where(avail, student, torch.full_like(student, 1e6))
     assert float(distillation_loss(far, teacher, avail, 0.5)) == pytest.approx(float(loss))
+
+
+def test_a_teacher_whose_members_take_other_inputs_gives_each_its_own(runs, tiny, tmp_path):
+    # The teacher's Q-values over whole episodes (what the student learns from) for an
+    # ensemble of run a and run c, which alone appends t/T: a reads its inputs without it.
+    from marl.learner import agent_q_values
+
+    save_ensemble(tmp_path / "ac.pt", [runs["a"], runs["c"]])
+    team = load_policy(tmp_path / "ac.pt").team
+    members = [load_policy(runs[k]).team.agents for k in "ac"]
+    torch.manual_seed(0)
+    obs = {k: torch.randn(3, 5, 2, members[1][k].fc_in.in_features) for k in team.kinds}
+    at = AgentInputs(UplinkEnv(tiny), team.inputs).layouts
+    without_time = {
+        k: torch.cat([x[..., : at[k]["time"].start], x[..., at[k]["time"].stop :]], -1)
+        for k, x in obs.items()
+    }
+    with torch.no_grad():
+        qs = [agent_q_values(m, o) for m, o in zip(members, (without_time, obs), strict=True)]
+        got = team_q_values(team, obs)
+    for k in team.kinds:
+        assert torch.allclose(got[k], (qs[0][k] + qs[1][k]) / 2)
 
 
 def agreement(d: Distiller, episodes: dict) -> float:

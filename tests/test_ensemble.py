@@ -1,5 +1,6 @@
 """Seed ensembles (`marl.ensemble`): the mean of the members' Q-values decides, in torch and in
-the numpy executor; members that observe differently are refused by name."""
+the numpy executor; members that take other extra inputs each read their own; members that
+observe otherwise are refused by name."""
 
 import csv
 
@@ -7,9 +8,11 @@ import numpy as np
 import pytest
 import torch
 
+from env import UplinkEnv
 from marl.deploy import NumpyEnsemble
 from marl.ensemble import save_ensemble
 from marl.execution import load_policy, rollout_plans
+from marl.inputs import AgentInputs
 
 from .conftest import evaluate_on_tiny, run_module
 
@@ -62,6 +65,35 @@ def test_the_numpy_ensemble_decides_like_the_torch_one(runs, tmp_path):
             assert q_np == pytest.approx(q_torch, abs=1e-5)
 
 
+def test_members_with_other_extra_inputs_each_decide_on_their_own(runs, tiny, tmp_path):
+    # Run c appends t/T to every input, run a does not: the ensemble builds t/T and gives it
+    # to c alone, in torch and in the numpy executor.
+    save_ensemble(tmp_path / "ac.pt", [runs["a"], runs["c"]])
+    team = load_policy(tmp_path / "ac.pt").team
+    assert team.inputs.time
+    members = [load_policy(runs[k]).team for k in "ac"]
+    counts = dict.fromkeys(team.kinds, 2)
+    torch.manual_seed(0)
+    for kind in team.kinds:
+        width = members[1].agents[kind].fc_in.in_features
+        x = torch.randn(64, 2, width)
+        at = AgentInputs(UplinkEnv(tiny), team.inputs).layouts[kind]["time"].start
+        without_time = torch.cat([x[..., :at], x[..., at + 1 :]], -1)
+        q = [
+            m.q_step(kind, y.reshape(128, -1), m.initial_state(64, counts)[kind])[0]
+            for m, y in zip(members, (without_time, x), strict=True)
+        ]
+        mean = torch.stack(q).mean(0).detach()
+        assert not torch.equal(q[0].argmax(-1), q[1].argmax(-1))
+        got, _ = team.q_step(kind, x.reshape(128, -1), team.initial_state(64, counts)[kind])
+        assert torch.allclose(got, mean)
+        deployed = NumpyEnsemble([m[kind] for m in team.members], [r[kind] for r in team.reads])
+        q_np, _ = deployed.step(x[0, 0].numpy(), deployed.initial_state())
+        assert q_np == pytest.approx(mean[0].numpy(), abs=1e-5)
+    report = evaluate_on_tiny(tmp_path / "ac.pt")
+    assert report["members"] == 2 and report["latency"]["numpy_team_slot_us"] > 0
+
+
 def test_the_command_writes_an_ensemble_that_marl_evaluate_plays(runs, tmp_path):
     out = tmp_path / "ab.pt"
     proc = run_module("marl.ensemble", "--out", out, runs["a"], runs["b"])
@@ -81,7 +113,7 @@ def test_the_command_writes_an_ensemble_that_marl_evaluate_plays(runs, tmp_path)
     "members, message",
     [
         (["a"], "an ensemble needs at least 2 members, got 1"),
-        (["a", "c"], "inputs.time = True but"),
+        (["a", "d"], "inputs.relative_scale = 'sense' but"),
         (["a", "missing"], "does not exist"),
     ],
 )

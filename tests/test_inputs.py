@@ -1,11 +1,15 @@
 """Agent inputs (marl.inputs): the extras an agent appends to its own observation."""
 
+import dataclasses
+
 import pytest
 import torch
 
 from env import UplinkEnv
 from marl.config import InputConfig
-from marl.inputs import AgentInputs
+from marl.inputs import AgentInputs, columns, union_inputs
+
+BOOL_INPUTS = [f.name for f in dataclasses.fields(InputConfig) if f.type in (bool, "bool")]
 
 
 def test_no_extra_input_is_the_bare_observation(tiny):
@@ -86,3 +90,39 @@ def test_own_service_is_what_a_gu_sent(tiny):
         )
     (first, _, _), (again, second, none) = averages
     assert first > 0 and again == pytest.approx(first / 2) and second > 0 and none == 0
+
+
+def test_an_agent_taking_fewer_inputs_reads_its_own_within_every_input(tiny):
+    # What an ensemble's member takes (`marl.rollout.EnsembleTeam`): its own inputs, read as
+    # columns of the inputs of every member, equal the inputs it would build alone.
+    members = [
+        InputConfig(time=True, last_action=True),
+        InputConfig(memory=True, forecast=True, coverage=True),
+        InputConfig(memory=True, uav_memory=True, unseen=True),
+        InputConfig(agent_id=True, own_service=True),
+    ]
+    # Relative positions in sense-range units, so that a scale lost on the way would show.
+    scales = [dataclasses.replace(m, relative_scale="sense") for m in members]
+    every = union_inputs(scales)
+    assert every == InputConfig(**{f: True for f in BOOL_INPUTS}, relative_scale="sense")
+    env = UplinkEnv(tiny, num_envs=3)
+    built = [AgentInputs(env, c) for c in [every, *scales]]
+    reads = [
+        {k: columns(built[0].layouts[k], b.layouts[k]) for k in ("uav", "user")} for b in built[1:]
+    ]
+    generator = torch.Generator().manual_seed(0)
+    out = env.reset(seed=0)
+    for _ in range(tiny.horizon):
+        obs = [b.observe(out)[0] for b in built]
+        for own, read in zip(obs[1:], reads, strict=True):
+            for kind, x in own.items():
+                assert torch.equal(obs[0][kind][..., read[kind]], x)
+        moves = torch.randint(env.layout.num_uav_actions, (3, tiny.num_uavs), generator=generator)
+        gus = torch.randint(env.layout.num_user_actions, (3, tiny.num_users), generator=generator)
+        for b in built:
+            b.played(moves)
+        out = env.step(moves, gus)
+    # A segment the larger input lays out otherwise cannot be read from it.
+    other = AgentInputs(UplinkEnv(tiny.replace(num_users=4), num_envs=1), InputConfig())
+    with pytest.raises(ValueError, match="segment 'gu_visible'"):
+        columns(built[0].layouts["uav"], other.layouts["uav"])
