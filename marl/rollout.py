@@ -123,12 +123,12 @@ class EnsembleTeam:
         self,
         members: Sequence[nn.ModuleDict],
         inputs: InputConfig,
-        reads: Sequence[dict[str, torch.Tensor | None]] | None = None,
+        reads: Sequence[dict[str, torch.Tensor | None]],
     ) -> None:
         self.members = tuple(members)
         self.inputs = inputs
         self.kinds = tuple(self.members[0])
-        self.reads = tuple(reads or [dict.fromkeys(self.kinds) for _ in self.members])
+        self.reads = tuple(reads)
 
     def initial_state(self, batch: int, counts: dict[str, int]) -> dict[str, list[torch.Tensor]]:
         return {

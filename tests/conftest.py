@@ -45,6 +45,13 @@ def evaluate_on_tiny(checkpoint, episodes: int = 2) -> dict:
     return json.loads(proc.stdout)
 
 
+def without(x, where: slice):
+    """x [..., D] without the columns `where` of its last dimension."""
+    import torch
+
+    return torch.cat([x[..., : where.start], x[..., where.stop :]], -1)
+
+
 @pytest.fixture(scope="session")
 def runs(tmp_path_factory):
     """Four tiny trainings: two that observe alike (other seeds and network sizes), one with an

@@ -12,7 +12,7 @@ from marl.ensemble import save_ensemble
 from marl.execution import load_policy
 from marl.inputs import AgentInputs
 
-from .conftest import evaluate_on_tiny, run_module
+from .conftest import evaluate_on_tiny, run_module, without
 
 
 @pytest.fixture(scope="module")
@@ -51,10 +51,7 @@ def test_a_teacher_whose_members_take_other_inputs_gives_each_its_own(runs, tiny
     torch.manual_seed(0)
     obs = {k: torch.randn(3, 5, 2, members[1][k].fc_in.in_features) for k in team.kinds}
     at = AgentInputs(UplinkEnv(tiny), team.inputs).layouts
-    without_time = {
-        k: torch.cat([x[..., : at[k]["time"].start], x[..., at[k]["time"].stop :]], -1)
-        for k, x in obs.items()
-    }
+    without_time = {k: without(x, at[k]["time"]) for k, x in obs.items()}
     with torch.no_grad():
         qs = [agent_q_values(m, o) for m, o in zip(members, (without_time, obs), strict=True)]
         got = team_q_values(team, obs)

@@ -14,7 +14,7 @@ from marl.ensemble import save_ensemble
 from marl.execution import load_policy, rollout_plans
 from marl.inputs import AgentInputs
 
-from .conftest import evaluate_on_tiny, run_module
+from .conftest import evaluate_on_tiny, run_module, without
 
 
 def test_an_ensemble_of_one_run_twice_plays_that_run(runs, tiny, tmp_path):
@@ -77,13 +77,13 @@ def test_members_with_other_extra_inputs_each_decide_on_their_own(runs, tiny, tm
     for kind in team.kinds:
         width = members[1].agents[kind].fc_in.in_features
         x = torch.randn(64, 2, width)
-        at = AgentInputs(UplinkEnv(tiny), team.inputs).layouts[kind]["time"].start
-        without_time = torch.cat([x[..., :at], x[..., at + 1 :]], -1)
+        without_time = without(x, AgentInputs(UplinkEnv(tiny), team.inputs).layouts[kind]["time"])
         q = [
             m.q_step(kind, y.reshape(128, -1), m.initial_state(64, counts)[kind])[0]
             for m, y in zip(members, (without_time, x), strict=True)
         ]
         mean = torch.stack(q).mean(0).detach()
+        # The members disagree on some inputs, so the mean is not one member's choice.
         assert not torch.equal(q[0].argmax(-1), q[1].argmax(-1))
         got, _ = team.q_step(kind, x.reshape(128, -1), team.initial_state(64, counts)[kind])
         assert torch.allclose(got, mean)
