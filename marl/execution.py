@@ -200,6 +200,26 @@ def summarize(results: list[tuple[Scenario, Plan, Metrics]]) -> dict:
     }
 
 
+def paired_difference(
+    mine: list[tuple[Scenario, Plan, Metrics]], theirs: list[tuple[Scenario, Plan, Metrics]]
+) -> dict:
+    """Two policies' episodes on the same layouts: the other's mean Gamma_f, and per layout
+    mine minus theirs (Gbit): its mean, the standard error of that mean, and on how many
+    layouts mine is ahead and behind."""
+    if [sc.seed for sc, _, _ in mine] != [sc.seed for sc, _, _ in theirs]:
+        raise ValueError("a paired difference needs both policies on the same layouts")
+    others = [m.fairness_weighted_gbit for _, _, m in theirs]
+    diff = [m.fairness_weighted_gbit - o for (_, _, m), o in zip(mine, others, strict=True)]
+    return {
+        "gbit_mean": statistics.mean(others),
+        "difference_gbit_mean": statistics.mean(diff),
+        "difference_gbit_se": statistics.stdev(diff) / len(diff) ** 0.5,
+        "ahead": sum(d > 0 for d in diff),
+        "behind": sum(d < 0 for d in diff),
+        "per_episode_gbit": others,
+    }
+
+
 def first_service_slots(rates: np.ndarray) -> np.ndarray:
     """rates [T, M] -> the 1-based slot of each GU's first nonzero rate, sorted ascending
     (T + 1 for a GU never served)."""
