@@ -47,6 +47,13 @@ def distillation_loss(student_q, teacher_q, avail, temperature: float):
     return kl.sum(-1).mean()
 
 
+def chose_alike(student_q, teacher_q, avail):
+    """Per decision, whether the student's greedy action is the teacher's; q [..., A]."""
+    from marl.rollout import greedy
+
+    return greedy(student_q, avail) == greedy(teacher_q, avail)
+
+
 def team_q_values(team, obs):
     """The Q-values a team acts on [B, L, N, A] per type over whole sequences obs [B, L, N, D]:
     the members' mean for an ensemble (`marl.rollout.EnsembleTeam`)."""
@@ -69,9 +76,8 @@ class Distiller:
     def __init__(self, config: DistillConfig) -> None:
         import torch
 
-        from env.scenario import to_dict
         from marl.checkpoint import load_checkpoint, reading
-        from marl.ensemble import check_alike, how_it_observes_and_acts
+        from marl.ensemble import check_alike, observes_and_acts
         from marl.execution import load_policy, policy_from
         from marl.rollout import Team
 
@@ -81,18 +87,14 @@ class Distiller:
         data = load_checkpoint(config.student)
         if "members" in data:
             raise ValueError(f"--student: {config.student} is an ensemble; give one training")
-        mine = {**data, "source": config.student}
-        if how_it_observes_and_acts(mine)["algo"] == "maddpg":
-            raise ValueError(f"--student: {config.student}: MADDPG's actors have no Q-values")
-        # How the teacher (its first member, for an ensemble) observes and acts.
-        teacher = {
-            "config": self.teacher.config.to_dict(),
-            "scenario": to_dict(self.teacher.trained_on),
-            "source": config.teacher,
-        }
-        why = "the student must observe and act as its teacher"
-        check_alike(teacher, how_it_observes_and_acts(teacher), mine, why)
         student = policy_from(data, config.student)
+        mine = observes_and_acts(student.config, student.trained_on)
+        if mine["algo"] == "maddpg":
+            raise ValueError(f"--student: {config.student}: MADDPG's actors have no Q-values")
+        # How the teacher observes and acts (for an ensemble, every input any member takes).
+        teacher = observes_and_acts(self.teacher.config, self.teacher.trained_on)
+        why = "the student must observe and act as its teacher"
+        check_alike(teacher, mine, (config.teacher, config.student), why)
         with reading(f"{config.student}: not a usable policy checkpoint"):
             self.mixer = data["mixer"]  # kept as it is: execution never uses it
         self.agents = student.team.agents.train()
@@ -165,8 +167,7 @@ class Distiller:
         for k in kinds:
             teacher_q, avail = gather("q", k), gather("avail", k)
             loss = loss + distillation_loss(student_q[k], teacher_q, avail, self.config.temperature)
-            mine = student_q[k].detach().masked_fill(~avail, -torch.inf).argmax(-1)
-            agree.append(mine == teacher_q.masked_fill(~avail, -torch.inf).argmax(-1))
+            agree.append(chose_alike(student_q[k].detach(), teacher_q, avail))
         self.optimizer.zero_grad()
         loss.backward()
         torch.nn.utils.clip_grad_norm_(self.agents.parameters(), self.config.grad_clip)

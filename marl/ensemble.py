@@ -45,14 +45,21 @@ def member_payload(path: str | Path) -> dict[str, Any]:
 
 
 def how_it_observes_and_acts(member: dict[str, Any]) -> dict[str, Any]:
-    """The settings an ensemble's members must share, by name."""
+    """`observes_and_acts` of a checkpoint payload (with its "source")."""
     from env.scenario import from_dict
     from marl.checkpoint import reading
     from marl.config import TrainConfig
-    from marl.inputs import effective_inputs
 
     with reading(f"{member['source']}: not a usable policy checkpoint"):
         config, scenario = TrainConfig.from_dict(member["config"]), from_dict(member["scenario"])
+    return observes_and_acts(config, scenario)
+
+
+def observes_and_acts(config, scenario) -> dict[str, Any]:
+    """The settings an ensemble's members must share, by name, of a training's config
+    (`marl.config.TrainConfig`) and scenario."""
+    from marl.inputs import effective_inputs
+
     inputs = dataclasses.asdict(effective_inputs(config))
     return {
         "algo": config.run.algo,
@@ -68,15 +75,17 @@ def first_difference(mine: dict[str, Any], theirs: dict[str, Any]) -> tuple[str,
     return next(((k, v, theirs[k]) for k, v in mine.items() if theirs[k] != v), None)
 
 
-def check_alike(first: dict[str, Any], settings: dict[str, Any], other: dict[str, Any], why: str):
-    """`other` must observe and act as `first` (checkpoint payloads with their "source"), whose
-    `how_it_observes_and_acts` is `settings`; else the first difference, named."""
-    differ = first_difference(settings, how_it_observes_and_acts(other))
+def check_alike(
+    reference: dict[str, Any], other: dict[str, Any], sources: tuple[str, str], why: str
+) -> None:
+    """The settings `other` (`observes_and_acts` of the checkpoint sources[1]) must equal
+    `reference` (of sources[0]) in every setting `reference` holds; else the first
+    difference, named."""
+    differ = first_difference(reference, other)
     if differ:
         key, mine, theirs = differ
         raise ValueError(
-            f"{other['source']}: {key} = {theirs!r} but {first['source']} has "
-            f"{key} = {mine!r}; {why}"
+            f"{sources[1]}: {key} = {theirs!r} but {sources[0]} has {key} = {mine!r}; {why}"
         )
 
 
@@ -92,7 +101,8 @@ def check_members(members: Sequence[dict[str, Any]]) -> None:
         k: v for k, v in reference.items() if not (k.startswith("inputs.") and isinstance(v, bool))
     }
     for member in members[1:]:
-        check_alike(first, shared, member, "an ensemble's members must observe and act alike")
+        theirs, sources = how_it_observes_and_acts(member), (first["source"], member["source"])
+        check_alike(shared, theirs, sources, "an ensemble's members must observe and act alike")
 
 
 def save_ensemble(out: str | Path, paths: Sequence[str | Path], overwrite: bool = False) -> dict:

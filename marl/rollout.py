@@ -72,9 +72,15 @@ def greedy_actions(step, kinds, obs, avail, hidden, epsilon, generator):
     for kind in kinds:
         b, n, d = obs[kind].shape
         q, new_hidden[kind] = step(kind, obs[kind].reshape(b * n, d), hidden[kind])
-        q = q.view(b, n, -1).masked_fill(~avail[kind], -torch.inf)
-        actions[kind] = explore(q.argmax(-1), avail[kind], epsilon, generator)
+        actions[kind] = explore(
+            greedy(q.view(b, n, -1), avail[kind]), avail[kind], epsilon, generator
+        )
     return actions, new_hidden
+
+
+def greedy(q: torch.Tensor, avail: torch.Tensor) -> torch.Tensor:
+    """The available action with the largest Q-value (eq. (27)); q and avail [..., A]."""
+    return q.masked_fill(~avail, -torch.inf).argmax(-1)
 
 
 def member_input(x: torch.Tensor, read: torch.Tensor | None) -> torch.Tensor:

@@ -32,7 +32,7 @@ from marl.checkpoint import (
     set_rng_state,
 )
 from marl.config import TrainConfig
-from marl.ensemble import first_difference, how_it_observes_and_acts
+from marl.ensemble import first_difference, how_it_observes_and_acts, observes_and_acts
 from marl.inputs import AgentInputs, effective_inputs
 from marl.learner import ValueDecompositionLearner, build_agents, build_mixer
 from marl.maddpg import MADDPGLearner
@@ -249,10 +249,9 @@ class Trainer:
         data = load_checkpoint(path)
         if "members" in data:
             raise CheckpointError(f"--init-from: {path} is an ensemble; name one of its members")
-        mine = {"config": self.config.to_dict(), "scenario": to_dict(self.scenario)}
         differ = first_difference(
             how_it_observes_and_acts({**data, "source": path}),
-            how_it_observes_and_acts({**mine, "source": "this run"}),
+            observes_and_acts(self.config, self.scenario),
         )
         if differ:
             key, source_value, value = differ

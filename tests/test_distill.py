@@ -7,7 +7,14 @@ import pytest
 import torch
 
 from env import UplinkEnv
-from marl.distill import DistillConfig, Distiller, distill, distillation_loss, team_q_values
+from marl.distill import (
+    DistillConfig,
+    Distiller,
+    chose_alike,
+    distill,
+    distillation_loss,
+    team_q_values,
+)
 from marl.ensemble import save_ensemble
 from marl.execution import load_policy
 from marl.inputs import AgentInputs
@@ -65,12 +72,10 @@ def agreement(d: Distiller, episodes: dict) -> float:
 
     with torch.no_grad():
         mine = agent_q_values(d.agents, episodes["obs"])
-    shares = []
-    for k in d.student.kinds:
-        avail = episodes["avail"][k]
-        pick = mine[k].masked_fill(~avail, -torch.inf).argmax(-1)
-        want = episodes["q"][k].masked_fill(~avail, -torch.inf).argmax(-1)
-        shares.append((pick == want).float().flatten())
+    shares = [
+        chose_alike(mine[k], episodes["q"][k], episodes["avail"][k]).float().flatten()
+        for k in d.student.kinds
+    ]
     return float(torch.cat(shares).mean())
 
 
