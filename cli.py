@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import io
 import os
 import sys
@@ -86,6 +87,36 @@ def parse_seeds(text: str) -> list[int]:
     return seeds
 
 
+def add_policy_and_layouts(parser: argparse.ArgumentParser) -> None:
+    """The options of a command that plays one policy on evaluation layouts: --checkpoint C or
+    --local-rule, --scenario, --episodes N and --seed K (layouts K..K+N-1), --json."""
+    source = parser.add_mutually_exclusive_group(required=True)
+    source.add_argument(
+        "--checkpoint",
+        help="a checkpoint of marl.train (checkpoints/*.pt), marl.ensemble or marl.distill",
+    )
+    source.add_argument(
+        "--local-rule",
+        action="store_true",
+        help="play the local rule (policies.local_rule, TAPC) instead of a checkpoint",
+    )
+    parser.add_argument(
+        "--scenario", default="scenarios/paper.yaml", help="scenario YAML (physics and scoring)"
+    )
+    parser.add_argument("--episodes", type=int, default=20, help="layouts to play, one each")
+    parser.add_argument("--seed", type=int, default=1000, help="first layout seed (eval stream)")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+def layout_seeds(args: argparse.Namespace) -> list[int]:
+    """The evaluation layouts of `add_policy_and_layouts`' options, checked."""
+    if args.episodes < 1:
+        raise ValueError(f"--episodes: must be >= 1, got {args.episodes}")
+    if args.seed < 0:
+        raise ValueError(f"--seed: must be >= 0, got {args.seed}")
+    return list(range(args.seed, args.seed + args.episodes))
+
+
 def format_metrics(metrics: Metrics) -> str:
     """A short human-readable report of one plan's metrics."""
     lines = [
@@ -109,14 +140,53 @@ def field_help(kind: type) -> dict[str, str]:
     import ast
     import inspect
 
-    tree = ast.parse(inspect.getsource(kind))
-    body = tree.body[0].body
+    try:
+        path = inspect.getsourcefile(kind)
+    except (TypeError, OSError):
+        # A class of a module run as __main__ under runpy: its methods still name the file.
+        path = next(v.__code__.co_filename for v in vars(kind).values() if inspect.isfunction(v))
+    tree = ast.parse(Path(path).read_text())
+    node = next(
+        n for n in ast.walk(tree) if isinstance(n, ast.ClassDef) and n.name == kind.__name__
+    )
     out = {}
-    for node, nxt in zip(body, body[1:], strict=False):
-        if isinstance(node, ast.AnnAssign) and isinstance(nxt, ast.Expr):
-            if isinstance(nxt.value, ast.Constant) and isinstance(nxt.value.value, str):
-                out[node.target.id] = " ".join(nxt.value.value.split())
+    for field, doc in zip(node.body, node.body[1:], strict=False):
+        if isinstance(field, ast.AnnAssign) and isinstance(doc, ast.Expr):
+            if isinstance(doc.value, ast.Constant) and isinstance(doc.value.value, str):
+                out[field.target.id] = " ".join(doc.value.value.split())
     return out
+
+
+def add_fields(
+    section: argparse._ActionsContainer,
+    kind: type,
+    prefix: str = "",
+    types: dict[str, type] | None = None,
+    choices: dict[str, Sequence[str]] | None = None,
+    defaults_in_help: bool = False,
+) -> None:
+    """One flag per field of the config dataclass `kind` (`--prefix-field-name`), its help the
+    field's docstring; a bool is `--x/--no-x`. `types` gives the type of a field whose default
+    is None, and a field without a default is a required flag. With `defaults_in_help` no
+    default is set (a flag not given is absent from the parsed namespace, as under
+    `argument_default=SUPPRESS`) and the help states it instead."""
+    helps = field_help(kind)
+    for field in dataclasses.fields(kind):
+        default = field.default
+        options: dict = {"dest": field.name, "help": helps.get(field.name, "")}
+        if default is dataclasses.MISSING:
+            options.update(required=True, type=(types or {}).get(field.name, str))
+        elif defaults_in_help:
+            options["help"] += f" (default: {default})"
+        else:
+            options["default"] = default
+        if isinstance(default, bool):
+            options["action"] = argparse.BooleanOptionalAction
+        elif default is not dataclasses.MISSING:
+            options["type"] = (types or {}).get(field.name, type(default))
+            if field.name in (choices or {}):
+                options["choices"] = choices[field.name]
+        section.add_argument("--" + prefix + field.name.replace("_", "-"), **options)
 
 
 def write_atomic(path: str | Path, text: str) -> None:

@@ -2,11 +2,12 @@
 
     python -m experiments.curves --figure 3a|3b [--budget-minutes M | --budget-episodes N]
         [--seeds N] [--jobs J] [--out results/curves] [--scenario scenarios/paper.yaml]
+        [--config configs/hc_qmix_tapc_paper_fc.yaml]
 
-Each (method, seed) is one `python -m marl.train` process (J at a time, one thread each) with
-the paper method's settings (`TRAIN_OPTIONS`: the FC agent, hidden 64, t/T); the curves are
-the evaluation Gamma_f against training episodes, mean and band over seeds, as PNG, with the
-numbers as CSV and a JSON summary.
+Each (method, seed) is one `python -m marl.train --config FILE` process (J at a time) with the
+algorithm and scheme set over the recipe (by default the paper's method: the FC agent, hidden
+64, t/T); the curves are the evaluation Gamma_f against training episodes, mean and band over
+seeds, as PNG, with the numbers as CSV and a JSON summary.
 """
 
 from __future__ import annotations
@@ -34,14 +35,17 @@ FIGURES = {
     ],
     "3b": [("hc_qmix", "tapc"), ("hc_qmix", "tpc"), ("hc_qmix", "tc"), ("hc_qmix", "fdma_tac")],
 }
-# The settings of the paper-method HC-QMIX policies (checkpoints/README.md: the `_fc` ones),
-# used for every method: the curves compare the algorithms on the paper's agent.
-# MADDPG has no TD(lambda) targets: it gets the rest.
-TRAIN_OPTIONS = [
-    "--num-envs", "8", "--hidden", "64", "--input-time", "--updates-per-collection", "4",
-    "--threads", "1",
-]  # fmt: skip
-VALUE_OPTIONS = ["--td-lambda", "0.6"]
+# The paper's method (checkpoints/README.md: the `_fc` policies), for every algorithm: the
+# curves compare the algorithms on the paper's agent.
+# (By the checkout's path, so that a sweep's workers find it from any directory.)
+PAPER_METHOD = str(Path(__file__).resolve().parents[1] / "configs/hc_qmix_tapc_paper_fc.yaml")
+
+
+def train_args(config: str, algo: str, scheme: str, *options: str) -> list[str]:
+    """The `marl.train` arguments of one run: the recipe with this algorithm and scheme
+    (MADDPG has no TD(lambda) targets, so the recipe's are switched off for it)."""
+    no_lambda = ["--td-lambda", "0"] if algo == "maddpg" else []
+    return ["--config", config, "--algo", algo, "--scheme", scheme, *no_lambda, *options]
 
 
 def read_curve(csv_path: Path) -> tuple[np.ndarray, np.ndarray]:
@@ -141,6 +145,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument(
         "--eval-every-episodes", type=int, default=400, help="a validation point every N episodes"
     )
+    parser.add_argument(
+        "--config", default=PAPER_METHOD, help="the recipe every method trains with"
+    )
     args = parser.parse_args(argv)
     args.budget_minutes, args.budget_episodes = training_budget(
         args.budget_minutes, args.budget_episodes, default_minutes=10.0
@@ -148,8 +155,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.seeds < 1 or args.jobs < 1 or args.eval_every_episodes < 1:
         raise ValueError("--seeds, --jobs and --eval-every-episodes: must be >= 1")
     from env.scenario import load_scenario
+    from marl.config import load_recipe
 
-    load_scenario(args.scenario)  # a bad scenario is one line here, not in every train.log
+    # A bad scenario or recipe is one line here, not one in every train.log.
+    load_scenario(args.scenario)
+    load_recipe(args.config)
     out = Path(args.out) / f"figure{args.figure}"
     out.mkdir(parents=True, exist_ok=True)
     budget = (
@@ -162,12 +172,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         for seed in range(args.seeds):
             name = f"{algo}_{scheme}"
             run_dir = out / "runs" / f"{name}_seed{seed}"
-            command = [
-                sys.executable, "-m", "marl.train", "--scenario", args.scenario, "--algo", algo,
-                "--scheme", scheme, "--seed", str(seed), "--run-dir", str(run_dir),
-                "--eval-every-episodes", str(args.eval_every_episodes), *budget, *TRAIN_OPTIONS,
-                *([] if algo == "maddpg" else VALUE_OPTIONS),
-            ]  # fmt: skip
+            command = [sys.executable, "-m", "marl.train"] + train_args(
+                args.config, algo, scheme, "--scenario", args.scenario, "--seed", str(seed),
+                "--run-dir", str(run_dir), "--eval-every-episodes",
+                str(args.eval_every_episodes), *budget,
+            )  # fmt: skip
             runs.append((name, seed, run_dir, command))
     train_all(runs, args.jobs, args.budget_minutes)
 

@@ -102,7 +102,7 @@ def _marl(task: Task, scenario, context: SweepContext) -> dict[str, Any]:
     """Train HC-QMIX (the paper's method, as `experiments.curves`) at this point for
     the budget, from scratch, then score it by distributed execution on the sweep's layouts."""
     from env.scenario import to_dict
-    from experiments.curves import TRAIN_OPTIONS, VALUE_OPTIONS
+    from experiments.curves import PAPER_METHOD, train_args
     from marl import train
     from marl.execution import load_policy, rollout_plans
 
@@ -115,11 +115,10 @@ def _marl(task: Task, scenario, context: SweepContext) -> dict[str, Any]:
         if context.budget_minutes is not None
         else ["--episodes", str(context.budget_episodes)]
     )
-    argv = [
-        "--scenario", str(scenario_path), "--algo", "hc_qmix", "--scheme", task.scheme,
+    argv = train_args(
+        PAPER_METHOD, "hc_qmix", task.scheme, "--scenario", str(scenario_path),
         "--seed", str(task.seed), "--run-dir", str(run_dir), "--overwrite", *budget,
-        *TRAIN_OPTIONS, *VALUE_OPTIONS,
-    ]  # fmt: skip
+    )  # fmt: skip
     # A task killed mid-training starts again from scratch (--overwrite): its result then
     # depends only on its settings, as an uninterrupted sweep's would.
     with (

@@ -10,6 +10,7 @@ weights that are not finite: a flipped bit or a diverged run never evaluates sil
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import hashlib
 import os
 import pickle
@@ -22,8 +23,25 @@ from typing import Any
 import numpy as np
 import torch
 
+from env.scenario import Scenario, from_dict
+from marl.config import GROUPS, TrainConfig
+from marl.inputs import effective_inputs
+
 # 2: settings grouped as run / learner / inputs (marl.config); 1 held them flat.
 FORMAT = "uav-uplink-marl/2"
+# Settings this toolkit no longer has, with the value that behaves as without them: a
+# checkpoint holding that value loads, any other is refused by name (docs/marl.md, "Ablations",
+# says why each went).
+REMOVED_SETTINGS = {
+    ("run", "init_from"): "",
+    ("learner", "target_tau"): 0.0,
+    ("inputs", "unseen"): False,
+    ("inputs", "rule_advice"): False,
+}
+# What a run was asked to do, not how it learns: older checkpoints stored these as settings.
+RUN_ACTIONS = (("run", "resume"), ("run", "overwrite"))
+# What two checkpoints' agents must share to decide together: what they observe and how they act.
+SHARED_SCENARIO_KEYS = ("num_uavs", "num_users", "power_levels", "hover_action", "sense_range")
 
 
 class CheckpointError(ValueError):
@@ -122,6 +140,26 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
     return data
 
 
+def settings_of(config: dict[str, Any]) -> TrainConfig:
+    """The `TrainConfig` of a checkpoint's stored settings, written by this version or an
+    older one (removed settings at their neutral value and run actions are dropped)."""
+    groups = {}
+    for group, values in config.items():
+        values = dict(values) if isinstance(values, dict) else values
+        if group in GROUPS and isinstance(values, dict):
+            for g, name in RUN_ACTIONS:
+                if g == group:
+                    values.pop(name, None)
+            for (g, name), neutral in REMOVED_SETTINGS.items():
+                if g == group and name in values and values.pop(name) != neutral:
+                    raise CheckpointError(
+                        f"checkpoint: it was trained with {group}.{name}, which this version "
+                        "no longer has"
+                    )
+        groups[group] = values
+    return TrainConfig.from_dict(groups)
+
+
 def deployed_agents(data: dict[str, Any]) -> dict[str, Any]:
     """The agent weights a checkpoint deploys: the averaged ones where its run kept an average
     (--average-from-slots; the ones it validated), else the online agents."""
@@ -153,3 +191,42 @@ def describe_load_error(exc: BaseException) -> str:
     )
     text = detail or (lines[0] if lines else type(exc).__name__)
     return text.replace("torch.Size(", "(").rstrip(".")
+
+
+def how_it_observes_and_acts(member: dict[str, Any]) -> dict[str, Any]:
+    """`observes_and_acts` of a checkpoint payload (with its "source")."""
+    with reading(f"{member['source']}: not a usable policy checkpoint"):
+        config, scenario = settings_of(member["config"]), from_dict(member["scenario"])
+    return observes_and_acts(config, scenario)
+
+
+def observes_and_acts(config: TrainConfig, scenario: Scenario) -> dict[str, Any]:
+    """The settings two checkpoints must share to decide together (an ensemble's members, a
+    distilled student and its teacher), by name, of a training's config and scenario."""
+    inputs = dataclasses.asdict(effective_inputs(config))
+    return {
+        "algo": config.run.algo,
+        "scheme": config.run.scheme,
+        **{key: getattr(scenario, key) for key in SHARED_SCENARIO_KEYS},
+        **{f"inputs.{key}": value for key, value in inputs.items()},
+    }
+
+
+def first_difference(mine: dict[str, Any], theirs: dict[str, Any]) -> tuple[str, Any, Any] | None:
+    """(setting, my value, their value) of the first setting in which two
+    `how_it_observes_and_acts` differ, or None."""
+    return next(((k, v, theirs[k]) for k, v in mine.items() if theirs[k] != v), None)
+
+
+def check_alike(
+    reference: dict[str, Any], other: dict[str, Any], sources: tuple[str, str], why: str
+) -> None:
+    """The settings `other` (`observes_and_acts` of the checkpoint sources[1]) must equal
+    `reference` (of sources[0]) in every setting `reference` holds; else the first
+    difference, named."""
+    differ = first_difference(reference, other)
+    if differ:
+        key, mine, theirs = differ
+        raise ValueError(
+            f"{sources[1]}: {key} = {theirs!r} but {sources[0]} has {key} = {mine!r}; {why}"
+        )

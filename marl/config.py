@@ -1,20 +1,24 @@
 """Training settings in three groups: the run, the learner, the agents' inputs.
 
-The paper's Section 6.1 where it speaks, PyMARL's defaults where it does not; every departure
-found useful on this machine is a named field with its default documented. Each algorithm
-validates what it uses: a learner option the chosen algorithm ignores is an error that names
-it. On the command line every field is a flag (`--hidden`, `--td-lambda`; the inputs'
-fields carry the prefix `--input-`).
+The defaults are the paper's Section 6.1 where it speaks and PyMARL's where it does not; a
+recipe (`configs/*.yaml`, `load_recipe`) names the settings it changes, grouped the same way.
+Each algorithm validates what it uses: a learner option the chosen algorithm ignores is an
+error that names it. On the command line every field is a flag (`--hidden`, `--td-lambda`;
+the inputs' fields carry the prefix `--input-`), and a flag overrides the recipe.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import os
+from pathlib import Path
 from typing import Any
 
+import yaml
+
+from env.schemes import Scheme
+
 ALGOS = ("hc_qmix", "qmix", "vdn", "idqn", "maddpg")
-SCHEMES = ("tapc", "tpc", "tc", "fdma_tac")
+SCHEMES = Scheme.names()
 # How agent inputs scale relative positions: by the area (the observation's own) or by the
 # sensing range.
 RELATIVE_SCALES = ("area", "sense")
@@ -25,11 +29,10 @@ GU_HEADS = ("flat", "per_uav")
 # The entity agent's UAV head: one FC over the moves, or that plus a weight per target (token
 # or unsensed spot) times how far each move heads toward it.
 UAV_HEADS = ("flat", "toward")
-# The schemes whose GU actions name a UAV (the per-UAV head needs one).
-ASSOCIATING_SCHEMES = ("tapc", "fdma_tac")
 
 
-def _flag(name: str, group: str = "") -> str:
+def flag_name(name: str, group: str = "") -> str:
+    """The command-line flag of setting `name` of `group` (`--hidden`, `--input-time`)."""
     return "--" + ("input-" if group == "inputs" else "") + name.replace("_", "-")
 
 
@@ -62,16 +65,6 @@ class RunConfig:
     every evaluation)"""
     run_dir: str = "runs/hc_qmix"
     """where the checkpoint, metrics.csv and TensorBoard logs go (one run per directory)"""
-    resume: bool = False
-    """continue the run in run_dir (or a copy of it) from its checkpoint: same settings; only
-    the run length and, before averaging has begun, --average-from-slots may change"""
-    overwrite: bool = False
-    """replace a run already in run_dir (without it, an existing run is refused)"""
-    init_from: str = ""
-    """start a new run from the weights another run deploys (its agents, the averaged ones
-    where it kept an average, as online and target networks, and its mixer): fine-tuning;
-    the optimizer, counters, replay buffer and schedules start afresh. Its agents must
-    observe and act as this run's and have the same network settings"""
 
     def validate(self) -> None:
         if self.algo not in ALGOS:
@@ -80,19 +73,15 @@ class RunConfig:
             raise ValueError(
                 f"--scheme: unknown value {self.scheme!r}; allowed: {', '.join(SCHEMES)}"
             )
-        _at_least_one(self, ("num_envs", "eval_episodes", "eval_every_episodes"))
+        at_least_one(self, ("num_envs", "eval_episodes", "eval_every_episodes"))
         if self.episodes is not None and self.episodes < 1:
             raise ValueError(f"--episodes: must be >= 1, got {self.episodes}")
         if self.minutes is not None and not self.minutes > 0:
             raise ValueError(f"--minutes: must be > 0, got {self.minutes}")
-        if self.resume and self.overwrite:
-            raise ValueError("--resume and --overwrite: give one or the other")
         if not self.checkpoint_minutes > 0:
             raise ValueError(f"--checkpoint-minutes: must be > 0, got {self.checkpoint_minutes}")
         if not 0 <= self.seed < 2**31:
             raise ValueError(f"--seed: must be in [0, 2^31), got {self.seed}")
-        if self.init_from and self.algo == "maddpg":
-            raise ValueError("--init-from: for the value-decomposition family, not maddpg")
 
 
 @dataclasses.dataclass
@@ -140,7 +129,7 @@ class LearnerConfig:
     (value-decomposition family; MADDPG's targets follow by soft updates)"""
     grad_clip: float = 10.0
     """clip the gradient's global norm to this"""
-    # Named departures, measured on this machine (docs/results.md says which helped).
+    # Departures from the paper, off by default (docs/marl.md gives each one's reason).
     td_lambda: float = 0.0
     """0 = one-step targets as in eq. (26); > 0 = TD(lambda) targets (PyMARL's q_lambda;
     value-decomposition family)"""
@@ -151,9 +140,6 @@ class LearnerConfig:
     backpropagation through time, value-decomposition family)"""
     burn_in_slots: int = 0
     """slots before each window that only rebuild the GRU state (with --chunk-slots)"""
-    target_tau: float = 0.0
-    """0 = copy the online networks to the targets every --target-update-episodes; > 0 =
-    Polyak-average them by this much after every update (value-decomposition family)"""
     lr_anneal_slots: int = 0
     """0 = a constant --lr; > 0 = the learning rate falls linearly from --lr to --lr-end over
     this many collected slots, then stays there (value-decomposition family)"""
@@ -166,7 +152,7 @@ class LearnerConfig:
     still uses the online networks; value-decomposition family)"""
 
     def validate(self, algo: str) -> None:
-        _at_least_one(self, ("hidden", "buffer_episodes", "batch_episodes"))
+        at_least_one(self, ("hidden", "buffer_episodes", "batch_episodes"))
         if self.agent not in AGENTS:
             raise ValueError(f"--agent: unknown value {self.agent!r}; allowed: {', '.join(AGENTS)}")
         if self.gu_head not in GU_HEADS:
@@ -180,7 +166,7 @@ class LearnerConfig:
         heads = self.gu_head != "flat" or self.uav_head != "flat"
         if self.agent != "entity" and (heads or self.token_relations):
             raise ValueError("--gu-head, --uav-head and --token-relations: need --agent entity")
-        _at_least_one(self, ("updates_per_collection", "mixer_embed", "hypernet_embed"))
+        at_least_one(self, ("updates_per_collection", "mixer_embed", "hypernet_embed"))
         if self.batch_episodes > self.buffer_episodes:
             raise ValueError("--batch-episodes: must not exceed --buffer-episodes")
         if not 0.0 <= self.td_lambda <= 1.0:
@@ -199,8 +185,6 @@ class LearnerConfig:
             raise ValueError(f"--lr-anneal-slots: must be >= 0, got {self.lr_anneal_slots}")
         if self.lr_anneal_slots and not 0 < self.lr_end <= self.lr:
             raise ValueError(f"--lr-end: must be in (0, --lr = {self.lr}], got {self.lr_end}")
-        if not 0.0 <= self.target_tau <= 1.0:
-            raise ValueError(f"--target-tau: must be in [0, 1], got {self.target_tau}")
         if self.average_from_slots < 0:
             raise ValueError(f"--average-from-slots: must be >= 0, got {self.average_from_slots}")
         ignored = {
@@ -211,7 +195,6 @@ class LearnerConfig:
                 "target_update_episodes",
                 "chunk_slots",
                 "burn_in_slots",
-                "target_tau",
                 "lr_anneal_slots",
                 "lr_end",
                 "average_from_slots",
@@ -223,7 +206,7 @@ class LearnerConfig:
         defaults = LearnerConfig()
         changed = [n for n in ignored if getattr(self, n) != getattr(defaults, n)]
         if changed:
-            flags = ", ".join(_flag(n) for n in changed)
+            flags = ", ".join(flag_name(n) for n in changed)
             raise ValueError(f"{flags}: not used by --algo {algo}; leave at the default")
 
 
@@ -253,10 +236,6 @@ class InputConfig:
     """append each UAV's coverage of the area (the share of the cells of a 20 x 20 map it has
     never had in sensing range, the relative position of the nearest one): where it has
     looked before"""
-    unseen: bool = False
-    """with --input-memory and --input-uav-memory, append each UAV's share of the GUs it has
-    never seen and of the other UAVs it has never met (its memory's tokens hold only those
-    seen, so attention over them cannot count the rest)"""
     own_service: bool = False
     """append a GU's own service: its average throughput (normalized as the UAVs see it) and
     whether it was served in the last slot, which a GU knows on board from what it sent"""
@@ -267,8 +246,6 @@ class InputConfig:
     def validate(self) -> None:
         if self.forecast and not self.memory:
             raise ValueError("--input-forecast: needs --input-memory")
-        if self.unseen and not (self.memory and self.uav_memory):
-            raise ValueError("--input-unseen: needs --input-memory and --input-uav-memory")
         if self.relative_scale not in RELATIVE_SCALES:
             raise ValueError(
                 f"--input-relative-scale: unknown value {self.relative_scale!r}; "
@@ -277,11 +254,6 @@ class InputConfig:
 
 
 GROUPS = {"run": RunConfig, "learner": LearnerConfig, "inputs": InputConfig}
-# Settings that were removed, with the value that behaves as without them: a config that
-# holds that value still loads (e.g. a checkpoint written before), any other is an error.
-# The local rule's advice as an input was removed because the advised policy scored the rule
-# within noise (docs/results.md, "Learned HC-QMIX").
-REMOVED = {("inputs", "rule_advice"): False}
 
 
 @dataclasses.dataclass
@@ -294,10 +266,11 @@ class TrainConfig:
         self.run.validate()
         self.learner.validate(self.run.algo)
         self.inputs.validate()
-        if self.learner.gu_head == "per_uav" and self.run.scheme not in ASSOCIATING_SCHEMES:
+        if self.learner.gu_head == "per_uav" and not Scheme(self.run.scheme).gu_names_uav:
+            allowed = ", ".join(s.value for s in Scheme if s.gu_names_uav)
             raise ValueError(
                 f"--gu-head per_uav: the GU actions of --scheme {self.run.scheme} name no UAV; "
-                f"allowed with: {', '.join(ASSOCIATING_SCHEMES)}"
+                f"allowed with: {allowed}"
             )
 
     @property
@@ -315,14 +288,9 @@ class TrainConfig:
         for group, values in data.items():
             if group not in GROUPS:
                 raise ValueError(f"config: unknown group {group!r}; groups: {', '.join(GROUPS)}")
+            if not isinstance(values, dict):
+                raise ValueError(f"config: {group} must be a mapping of settings, got {values!r}")
             known = {f.name for f in dataclasses.fields(GROUPS[group])}
-            values = dict(values)
-            for (g, name), neutral in REMOVED.items():
-                if g == group and name in values:
-                    if values.pop(name) != neutral:
-                        raise ValueError(
-                            f"config: {_flag(name, group)} was removed; this config uses it"
-                        )
             unknown = sorted(set(values) - known)
             if unknown:
                 raise ValueError(f"config: unknown {group} settings {unknown}")
@@ -339,6 +307,37 @@ class TrainConfig:
         return cls(**{g: GROUPS[g](**v) for g, v in groups.items()})
 
 
+def load_recipe(path: str | Path, _within: tuple[Path, ...] = ()) -> dict[str, dict[str, Any]]:
+    """A recipe file (`configs/*.yaml`): the settings it changes from the defaults, grouped as
+    run / learner / inputs, over those of the recipe named by its `base:` (a path relative to
+    the file) where it has one. Checked by building the config it gives: an unknown group or
+    setting, or a value out of range, is an error naming it and the file."""
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"--config: {str(path)!r} does not exist")
+    if path.resolve() in _within:
+        raise ValueError(f"--config: {path} is its own base")
+    try:
+        data = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as exc:
+        first = str(exc).splitlines()[0]
+        raise ValueError(f"--config: {path} is not valid YAML ({first})") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"--config: {path} must map run / learner / inputs to settings")
+    recipe: dict[str, dict[str, Any]] = {}
+    if "base" in data:
+        recipe = load_recipe(path.parent / str(data.pop("base")), (*_within, path.resolve()))
+    for group, values in data.items():
+        if not isinstance(values, dict):
+            raise ValueError(f"--config {path}: {group} must be a mapping of settings")
+        recipe[group] = {**recipe.get(group, {}), **values}
+    try:
+        TrainConfig.from_dict(recipe)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"--config {path}: {exc}") from None
+    return recipe
+
+
 def field_group(name: str) -> str:
     """The group that holds setting `name`."""
     for group, kind in GROUPS.items():
@@ -347,67 +346,8 @@ def field_group(name: str) -> str:
     raise ValueError(f"unknown training setting {name!r}")
 
 
-def _at_least_one(settings: Any, names: tuple[str, ...]) -> None:
+def at_least_one(settings: Any, names: tuple[str, ...]) -> None:
+    """Each of the integer settings `names` must be >= 1 (named by its flag)."""
     for name in names:
         if getattr(settings, name) < 1:
-            raise ValueError(f"{_flag(name)}: must be >= 1, got {getattr(settings, name)}")
-
-
-@dataclasses.dataclass
-class DistillConfig:
-    """The settings of `python -m marl.distill` (policy distillation)."""
-
-    teacher: str
-    """the policy to imitate: an ensemble of marl.ensemble (or any policy checkpoint)"""
-    student: str
-    """the checkpoint the student starts from: its settings, weights and mixer"""
-    out: str
-    """where the distilled checkpoint goes"""
-    rounds: int = 10
-    """rounds of data collection, each followed by `updates` updates and a validation"""
-    episodes: int = 256
-    """training episodes played per round (the first round's by the teacher, later ones' by
-    the student)"""
-    updates: int = 200
-    """student updates per round, each on `batch_episodes` whole stored episodes"""
-    batch_episodes: int = 16
-    """episodes in one update (whole episodes: the GRU runs from each one's start)"""
-    buffer_episodes: int = 2000
-    """the most recent episodes kept for training (older rounds' episodes drop out)"""
-    temperature: float = 0.01
-    """TAU of the softmax over Q / TAU: about the teacher's median gap between its best and
-    second-best Q-value (0.009 for GUs, 0.024 for UAVs in the shipped ensemble)"""
-    lr: float = 1e-4
-    """Adam learning rate"""
-    grad_clip: float = 10.0
-    """the gradient's largest norm"""
-    epsilon: float = 0.05
-    """exploration of the student's rounds (states just off its own path)"""
-    num_envs: int = 32
-    """episodes collected at once"""
-    validation_episodes: int = 100
-    """validation layouts (seeds 0.. of the validation stream) scored after every round"""
-    seed: int = 0
-    """seeds torch and the stream of training layouts (seed x 2^32 + episode)"""
-    threads: int = 0
-    """torch CPU threads (0 = torch's default)"""
-    overwrite: bool = False
-    """replace --out if it exists"""
-
-    def validate(self) -> None:
-        counts = ("rounds", "episodes", "updates", "batch_episodes", "num_envs")
-        _at_least_one(self, (*counts, "validation_episodes"))
-        if self.buffer_episodes < self.batch_episodes:
-            raise ValueError(
-                f"--buffer-episodes: must be >= --batch-episodes ({self.batch_episodes}), "
-                f"got {self.buffer_episodes}"
-            )
-        for name in ("temperature", "lr", "grad_clip"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"{_flag(name)}: must be > 0, got {getattr(self, name)}")
-        if not 0 <= self.epsilon <= 1:
-            raise ValueError(f"--epsilon: must be in [0, 1], got {self.epsilon}")
-        if not 0 <= self.seed < 2**31:
-            raise ValueError(f"--seed: must be in [0, 2^31), got {self.seed}")
-        if os.path.exists(self.out) and not self.overwrite:
-            raise ValueError(f"--out: {self.out} exists (pass --overwrite to replace it)")
+            raise ValueError(f"{flag_name(name)}: must be >= 1, got {getattr(settings, name)}")

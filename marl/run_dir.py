@@ -17,22 +17,12 @@ import time
 from pathlib import Path
 from typing import Any
 
+from marl.checkpoint import settings_of
 from marl.config import TrainConfig
 
 # Settings a resumed run may change: how long it runs, on what hardware and in which directory
-# (a run copied to a new one continues there, the original untouched), not what it learns;
-# where its weights began is in its checkpoint (--init-from is read only by a new run).
-RESUME_MAY_CHANGE = (
-    "run_dir",
-    "init_from",
-    "episodes",
-    "minutes",
-    "threads",
-    "device",
-    "checkpoint_minutes",
-    "resume",
-    "overwrite",
-)
+# (a run copied to a new one continues there, the original untouched), not what it learns.
+RESUME_MAY_CHANGE = ("run_dir", "episodes", "minutes", "threads", "device", "checkpoint_minutes")
 
 
 class RunDirError(ValueError):
@@ -67,13 +57,16 @@ class RunLock:
             self.handle.close()
 
 
-def check_fresh(run_dir: Path, config: TrainConfig) -> None:
-    """Refuse to start a new run over an existing one unless asked to replace it."""
+def check_fresh(run_dir: Path, resume: bool, overwrite: bool) -> None:
+    """Refuse to start a new run over an existing one unless asked to replace it, and to
+    resume where there is no run."""
     existing = [name for name in ("checkpoint.pt", "metrics.csv") if (run_dir / name).exists()]
-    if existing and not config.run.resume and not config.run.overwrite:
+    if resume and not (run_dir / "checkpoint.pt").exists():
+        raise RunDirError(f"--resume: {str(run_dir)!r} holds no checkpoint.pt to resume")
+    if existing and not resume and not overwrite:
         raise RunDirError(
             f"run dir {str(run_dir)!r} already holds a run ({', '.join(existing)}); pass "
-            "--resume to continue it or --overwrite to replace it"
+            f"--resume {run_dir} to continue it or --overwrite to replace it"
         )
 
 
@@ -83,7 +76,7 @@ def check_resumable(checkpoint: dict[str, Any], config: TrainConfig, scenario: d
     holds no average yet (averaging changes what is deployed, not what the online networks
     learn, so a finished run may be extended and averaged). Names what differs."""
     try:
-        saved = TrainConfig.from_dict(checkpoint["config"]).to_dict()
+        saved = settings_of(checkpoint["config"]).to_dict()
         saved_scenario = checkpoint["scenario"]
     except (KeyError, TypeError, ValueError) as exc:
         raise RunDirError(f"checkpoint: no usable settings to resume from ({exc})") from None
@@ -108,23 +101,21 @@ def check_resumable(checkpoint: dict[str, Any], config: TrainConfig, scenario: d
         )
 
 
-def align_log(csv_path: Path, episodes: int, fields: tuple[str, ...]) -> int:
+def truncate_log(csv_path: Path, episodes: int) -> int:
     """Drop the log rows written after the checkpoint being resumed (a crash between a
-    checkpoint and the next leaves them behind), and put the rows under today's `fields`
-    when the log was begun with other columns (a column added since stays empty in the old
-    rows); returns how many rows were dropped."""
+    checkpoint and the next leaves them behind); returns how many rows were dropped."""
     if not csv_path.exists():
         return 0
     with open(csv_path, newline="") as f:
         reader = csv.DictReader(f)
-        header = tuple(reader.fieldnames or ())
+        header = list(reader.fieldnames or ())
         rows = list(reader)
     kept = [row for row in rows if int(float(row.get("episodes") or 0)) <= episodes]
-    if len(kept) == len(rows) and header == fields:
+    if len(kept) == len(rows):
         return 0
     fd, tmp = tempfile.mkstemp(dir=csv_path.parent, prefix=".metrics.", suffix=".csv")
     with os.fdopen(fd, "w", newline="") as f:
-        writer = csv.DictWriter(f, fields, restval="", extrasaction="ignore")
+        writer = csv.DictWriter(f, header)
         writer.writeheader()
         writer.writerows(kept)
     os.replace(tmp, csv_path)

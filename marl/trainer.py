@@ -24,7 +24,6 @@ from env.scenario import to_dict
 from marl.buffer import EpisodeBuffer, check_window
 from marl.checkpoint import (
     CheckpointError,
-    deployed_agents,
     load_checkpoint,
     reading,
     rng_state,
@@ -32,12 +31,12 @@ from marl.checkpoint import (
     set_rng_state,
 )
 from marl.config import TrainConfig
-from marl.ensemble import first_difference, how_it_observes_and_acts, observes_and_acts
 from marl.inputs import AgentInputs, effective_inputs
 from marl.learner import ValueDecompositionLearner, build_agents, build_mixer
 from marl.maddpg import MADDPGLearner
-from marl.rollout import Team, run_episodes
-from marl.run_dir import RunLock, align_log, check_fresh, check_resumable
+from marl.policy import Team
+from marl.rollout import run_episodes
+from marl.run_dir import RunLock, check_fresh, check_resumable, truncate_log
 
 # How often a run logged to a file (no progress bar) prints where it stands.
 PROGRESS_SECONDS = 30.0
@@ -50,7 +49,6 @@ CSV_FIELDS = (
     "train_gamma_f_gbit",
     "eval_gamma_f_gbit",
     "wall_s",
-    "eval_online_gamma_f_gbit",
 )
 
 
@@ -74,10 +72,23 @@ def linear(start: float, end: float, slots: int, over: int) -> float:
 
 
 class Trainer:
-    """Collects episodes with epsilon-greedy local policies, learns from the episode buffer."""
+    """Collects episodes with epsilon-greedy local policies, learns from the episode buffer.
 
-    def __init__(self, config: TrainConfig) -> None:
-        self.config = config
+    `resume` continues the run in `config.run.run_dir` from its checkpoint; `overwrite`
+    replaces a run there; `recipe` records where the settings came from (the recipe file and
+    the flags over it), kept in every checkpoint."""
+
+    def __init__(
+        self,
+        config: TrainConfig,
+        resume: bool = False,
+        overwrite: bool = False,
+        recipe: dict[str, Any] | None = None,
+    ) -> None:
+        if resume and overwrite:
+            raise ValueError("--resume and --overwrite: give one or the other")
+        self.config, self.resume, self.overwrite = config, resume, overwrite
+        self.recipe = dict(recipe or {})
         run, learn = config.run, config.learner
         if run.threads:
             torch.set_num_threads(run.threads)
@@ -128,6 +139,7 @@ class Trainer:
     def state_dict(self) -> dict[str, Any]:
         return {
             "config": self.config.to_dict(),
+            "recipe": self.recipe,
             "scenario": to_dict(self.scenario),
             **self.learner.state_dict(),
             "counters": dict(self.counters),
@@ -220,6 +232,7 @@ class Trainer:
         return run.minutes is not None and elapsed >= run.minutes * 60
 
     def run(self) -> dict[str, Any]:
+        """Train until the budget is spent or a signal asks to stop; a summary."""
         run_dir = Path(self.config.run.run_dir)
         run_dir.mkdir(parents=True, exist_ok=True)
         lock = RunLock(run_dir)
@@ -232,7 +245,11 @@ class Trainer:
         data = load_checkpoint(self.checkpoint_path)
         check_resumable(data, self.config, to_dict(self.scenario))
         self.load_state_dict(data)
-        dropped = align_log(csv_path, self.counters["episodes"], CSV_FIELDS)
+        # The recipe the run began with, and the flags of each resume since.
+        begun = dict(data.get("recipe", {}))
+        resumes = [*begun.get("resumes", []), self.recipe.get("flags", [])]
+        self.recipe = {**begun, "resumes": resumes}
+        dropped = truncate_log(csv_path, self.counters["episodes"])
         print(
             f"resumed {self.checkpoint_path} at episode {self.counters['episodes']:,} "
             f"({self.learner.updates:,} updates); "
@@ -243,47 +260,61 @@ class Trainer:
             flush=True,
         )
 
-    def _start_from(self, path: str) -> None:
-        """--init-from: the deployed weights of another run's checkpoint, as online and
-        target networks (`load_policy`'s choice of weights, so a run continues what shipped)."""
-        data = load_checkpoint(path)
-        if "members" in data:
-            raise CheckpointError(f"--init-from: {path} is an ensemble; name one of its members")
-        differ = first_difference(
-            how_it_observes_and_acts({**data, "source": path}),
-            observes_and_acts(self.config, self.scenario),
-        )
-        if differ:
-            key, source_value, value = differ
-            raise ValueError(
-                f"--init-from: {path} has {key} = {source_value!r}, this run {value!r}"
-            )
-        learner = self.learner
-        with reading(f"--init-from: {path} does not fit this run's networks"):
-            for nets in (learner.agents, learner.target_agents):
-                nets.load_state_dict(deployed_agents(data))
-            for mixer in (learner.mixer, learner.target_mixer):
-                mixer.load_state_dict(data["mixer"])
-        print(f"started from the weights of {path}", file=sys.stderr, flush=True)
+    # ----------------------------------------------------------------- the run loop
+    def learn(self) -> dict[str, float]:
+        """The updates after one collection (none until the buffer holds a batch), at the
+        scheduled learning rate, each added to the weight average once it has begun."""
+        learn, run = self.config.learner, self.config.run
+        info = {"loss": math.nan}
+        if self.buffer.size < learn.batch_episodes:
+            return info
+        if learn.lr_anneal_slots:
+            self.learner.set_learning_rate(self.learning_rate(self.counters["slots"]))
+        averaging = learn.average_from_slots and self.counters["slots"] >= learn.average_from_slots
+        for _ in range(learn.updates_per_collection):
+            info = self.learner.train_step(self.sample().to(run.device))
+            if averaging:
+                self.learner.add_to_average()
+        return info
+
+    def follow_targets(self) -> None:
+        """Copy the online networks to the targets every --target-update-episodes."""
+        episodes = self.counters["episodes"]
+        if (
+            episodes - self.counters["last_target_episode"]
+            >= self.config.learner.target_update_episodes
+        ):
+            self.learner.update_targets()
+            self.counters["last_target_episode"] = episodes
+
+    def validate(self, start: float, run_dir: Path) -> float | None:
+        """Every --eval-every-episodes and at the end: the policy's validation score (Gbit),
+        recorded, with `best.pt` rewritten when it is the best so far; else None."""
+        episodes = self.counters["episodes"]
+        due = episodes - self.counters["last_eval_episode"] >= self.config.run.eval_every_episodes
+        if not (due or self.finished(start)):
+            return None
+        score = self.evaluate()
+        best = max((e[1] for e in self.evaluations), default=-math.inf)
+        self.evaluations.append([episodes, score])
+        self.counters["last_eval_episode"] = episodes
+        if score > best:
+            # Snapshots of one run swing by several Gbit: keep the best validated one.
+            save_checkpoint(run_dir / "best.pt", self.state_dict())
+        return score
 
     def _run(self, run_dir: Path) -> dict[str, Any]:
-        run, learn = self.config.run, self.config.learner
-        check_fresh(run_dir, self.config)
+        run = self.config.run
+        check_fresh(run_dir, self.resume, self.overwrite)
         csv_path = run_dir / "metrics.csv"
-        if run.resume:
+        if self.resume:
             self._resume(csv_path)
-        elif run.init_from:
-            self._start_from(run.init_from)
-        if not run.resume and run.overwrite:
+        elif self.overwrite:
             shutil.rmtree(run_dir / "tb", ignore_errors=True)
         from torch.utils.tensorboard import SummaryWriter
 
         writer = SummaryWriter(str(run_dir / "tb"))
-        new_csv = not csv_path.exists() or not run.resume
-        csv_file = open(csv_path, "w" if new_csv else "a", newline="")
-        log = csv.DictWriter(csv_file, CSV_FIELDS)
-        if new_csv:
-            log.writeheader()
+        log = RunLog(csv_path, append=self.resume)
         previous = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
 
         def request_stop(signum, frame):
@@ -298,40 +329,13 @@ class Trainer:
         try:
             while not self.finished(start):
                 train_value = self.collect()
-                info = {"loss": math.nan}
-                if self.buffer.size >= learn.batch_episodes:
-                    if learn.lr_anneal_slots:
-                        self.learner.set_learning_rate(self.learning_rate(self.counters["slots"]))
-                    averaging = learn.average_from_slots and (
-                        self.counters["slots"] >= learn.average_from_slots
-                    )
-                    for _ in range(learn.updates_per_collection):
-                        info = self.learner.train_step(self.sample().to(run.device))
-                        if averaging:
-                            self.learner.add_to_average()
+                info = self.learn()
+                self.follow_targets()
+                score = self.validate(start, run_dir)
                 episodes = self.counters["episodes"]
-                since = episodes - self.counters["last_target_episode"]
-                if since >= learn.target_update_episodes and not learn.target_tau:
-                    self.learner.update_targets()
-                    self.counters["last_target_episode"] = episodes
-                evaluated = episodes - self.counters["last_eval_episode"] >= run.eval_every_episodes
-                evaluated = evaluated or self.finished(start)
-                online_eval = ""
-                if evaluated:
-                    last_eval = self.evaluate()
-                    if self.policy is not self.team:
-                        # The online networks beside their average, on the same layouts.
-                        online_eval = round(self.evaluate(self.team), 4)
-                    best = max((e[1] for e in self.evaluations), default=-math.inf)
-                    self.evaluations.append([episodes, last_eval])
-                    self.counters["last_eval_episode"] = episodes
-                    if last_eval > best:
-                        # The snapshot that scored best on the validation layouts so far
-                        # (snapshots of one run swing by several Gbit).
-                        save_checkpoint(run_dir / "best.pt", self.state_dict())
-                    writer.add_scalar("charts/eval_gamma_f_gbit", last_eval, episodes)
-                    if online_eval != "":
-                        writer.add_scalar("charts/eval_online_gamma_f_gbit", online_eval, episodes)
+                if score is not None:
+                    last_eval = score
+                    writer.add_scalar("charts/eval_gamma_f_gbit", score, episodes)
                 wall = self.counters["wall_s"] + time.perf_counter() - start
                 eps = self.epsilon(self.counters["slots"])
                 writer.add_scalar("charts/train_gamma_f_gbit", train_value, episodes)
@@ -340,7 +344,7 @@ class Trainer:
                     writer.add_scalar("losses/td_loss", info["loss"], episodes)
                     writer.add_scalar("losses/grad_norm", info["grad_norm"], episodes)
                     writer.add_scalar("losses/q_taken_mean", info["q_taken_mean"], episodes)
-                log.writerow(
+                log.write(
                     {
                         "episodes": episodes,
                         "slots": self.counters["slots"],
@@ -348,12 +352,10 @@ class Trainer:
                         "epsilon": round(eps, 4),
                         "loss": info["loss"],
                         "train_gamma_f_gbit": round(train_value, 4),
-                        "eval_gamma_f_gbit": round(last_eval, 4) if evaluated else "",
+                        "eval_gamma_f_gbit": "" if score is None else round(score, 4),
                         "wall_s": round(wall, 2),
-                        "eval_online_gamma_f_gbit": online_eval,
                     }
                 )
-                csv_file.flush()
                 bar.update(run.num_envs)
                 bar.set_postfix(
                     eps=f"{eps:.2f}", eval=f"{last_eval:.1f}", train=f"{train_value:.1f}"
@@ -364,7 +366,7 @@ class Trainer:
                     last_line = now
                     print(self.progress_line(wall, eps, last_eval), file=sys.stderr, flush=True)
                 first = self.counters["collections"] == 1
-                if first or evaluated or now - last_save >= run.checkpoint_minutes * 60:
+                if first or score is not None or now - last_save >= run.checkpoint_minutes * 60:
                     self.counters["wall_s"] += now - start
                     start = last_save = now
                     self.save()
@@ -373,7 +375,7 @@ class Trainer:
             self.save()
             bar.close()
             writer.close()
-            csv_file.close()
+            log.close()
             for s, handler in previous.items():
                 signal.signal(s, handler)
         return {
@@ -383,3 +385,26 @@ class Trainer:
             "eval_gamma_f_gbit": last_eval,
             "interrupted": self.stop_requested,
         }
+
+
+class RunLog:
+    """metrics.csv, one row per collection, flushed as it goes. A resumed run appends under
+    the columns the log was begun with."""
+
+    def __init__(self, path: Path, append: bool) -> None:
+        fields = CSV_FIELDS
+        if append and path.exists():
+            with open(path, newline="") as f:
+                fields = tuple(next(csv.reader(f), CSV_FIELDS))
+        new = not (append and path.exists())
+        self.file = open(path, "w" if new else "a", newline="")
+        self.writer = csv.DictWriter(self.file, fields, restval="", extrasaction="ignore")
+        if new:
+            self.writer.writeheader()
+
+    def write(self, row: dict[str, Any]) -> None:
+        self.writer.writerow(row)
+        self.file.flush()
+
+    def close(self) -> None:
+        self.file.close()

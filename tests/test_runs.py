@@ -73,7 +73,7 @@ def test_a_killed_run_keeps_its_early_checkpoint_and_resumes_without_duplicate_r
         proc.communicate(timeout=60)
     saved = load_checkpoint(run / "checkpoint.pt")["counters"]["episodes"]
     assert saved >= 4
-    resumed = train_cli(run, "--resume", "--minutes", 10, "--episodes", saved + 8)
+    resumed = run_module("marl.train", "--resume", run, "--episodes", saved + 8)
     assert resumed.returncode == 0, resumed.stderr
     assert f"at episode {saved:,}" in resumed.stderr and "replay buffer" in resumed.stderr
     episodes = logged_episodes(run)
@@ -81,45 +81,65 @@ def test_a_killed_run_keeps_its_early_checkpoint_and_resumes_without_duplicate_r
     assert episodes[-1] == saved + 8
 
 
-def test_a_resume_with_other_settings_names_them(tmp_path):
+def test_a_resume_alone_restores_every_setting_of_the_run_and_its_recipe(tmp_path):
+    recipe = tmp_path / "recipe.yaml"
+    recipe.write_text(
+        "run:\n  scenario: scenarios/tiny.yaml\n  num_envs: 4\n  eval_episodes: 2\n"
+        "learner:\n  hidden: 16\n  batch_episodes: 4\n  td_lambda: 0.5\ninputs:\n  time: true\n"
+    )
     run = tmp_path / "run"
-    assert train_cli(run, "--episodes", 8).returncode == 0
-    proc = train_cli(run, "--episodes", 16, "--resume", "--hidden", 32, "--lr", 0.01)
+    args = ("--config", recipe, "--episodes", 8, "--lr", 0.001, "--run-dir", run)
+    assert run_module("marl.train", *args).returncode == 0
+    before = load_checkpoint(run / "checkpoint.pt")
+    proc = run_module("marl.train", "--resume", run, "--episodes", 12)
+    assert proc.returncode == 0, proc.stderr
+    after = load_checkpoint(run / "checkpoint.pt")
+    assert after["counters"]["episodes"] == 12
+    config = after["config"]
+    assert config == {**before["config"], "run": {**before["config"]["run"], "episodes": 12}}
+    assert config["learner"]["td_lambda"] == 0.5 and config["learner"]["lr"] == 0.001
+    assert after["recipe"]["file"] == str(recipe)
+    assert after["recipe"]["resumes"] == [["--resume", str(run), "--episodes", "12"]]
+    # The run's budget is spent: a resume without a larger one says so.
+    proc = run_module("marl.train", "--resume", run)
+    assert proc.returncode == 2 and "has spent its budget (12 of --episodes 12)" in proc.stderr
+
+
+def test_a_resume_refuses_other_settings_and_a_changed_scenario_by_name(tmp_path):
+    scenario = tmp_path / "scenario.yaml"
+    scenario.write_text((ROOT / "scenarios" / "tiny.yaml").read_text())
+    run = tmp_path / "run"
+    assert train_cli(run, "--episodes", 8, "--scenario", scenario).returncode == 0
+    proc = run_module("marl.train", "--resume", run, "--episodes", 16, "--hidden", 32)
     assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1
-    assert "hidden (16 -> 32)" in proc.stderr and "lr (0.0005 -> 0.01)" in proc.stderr
-    other = tmp_path / "other.yaml"
-    other.write_text((ROOT / "scenarios" / "tiny.yaml").read_text() + "p_max: 0.3\n")
-    proc = train_cli(run, "--episodes", 16, "--resume", "--scenario", other)
+    assert "--hidden cannot change in a resumed run" in proc.stderr
+    for extra in (("--config", scenario), ("--overwrite",)):
+        proc = run_module("marl.train", "--resume", run, *extra)
+        assert proc.returncode == 2 and "--resume: give it alone" in proc.stderr
+    proc = run_module("marl.train", "--resume", tmp_path / "none")
+    assert proc.returncode == 2 and "holds no checkpoint.pt" in proc.stderr
+    scenario.write_text(scenario.read_text() + "p_max: 0.3\n")
+    proc = run_module("marl.train", "--resume", run, "--episodes", 16)
     assert proc.returncode == 2 and "scenario p_max (0.2 -> 0.3)" in proc.stderr
-    assert train_cli(run, "--episodes", 16, "--resume").returncode == 0
+    assert load_checkpoint(run / "checkpoint.pt")["counters"]["episodes"] == 8
 
 
-def test_a_finished_run_is_extended_with_averaging_under_the_log_columns_of_today(tmp_path):
+def test_a_finished_run_is_extended_with_averaging_in_a_copy(tmp_path):
     original = tmp_path / "original"
     assert train_cli(original, "--episodes", 8).returncode == 0
     run = tmp_path / "run"  # a copy continues in its own directory
     shutil.copytree(original, run)
-    # A log begun before a column was added: the resume rewrites it under today's header.
-    with open(run / "metrics.csv", newline="") as f:
-        rows = list(csv.DictReader(f))
-    old_fields = [k for k in rows[0] if k != "eval_online_gamma_f_gbit"]
-    with open(run / "metrics.csv", "w", newline="") as f:
-        writer = csv.DictWriter(f, old_fields, extrasaction="ignore")
-        writer.writeheader()
-        writer.writerows(rows)
-    proc = train_cli(run, "--episodes", 16, "--resume", "--average-from-slots", 1)
+    proc = run_module("marl.train", "--resume", run, "--episodes", 16, "--average-from-slots", 1)
     assert proc.returncode == 0, proc.stderr
     data = load_checkpoint(run / "checkpoint.pt")
     assert data["averaged"] > 0 and data["config"]["learner"]["average_from_slots"] == 1
+    assert data["config"]["run"]["run_dir"] == str(run)
     with open(run / "metrics.csv", newline="") as f:
         reader = csv.DictReader(f)
         assert tuple(reader.fieldnames) == train_module.CSV_FIELDS
-        logged = list(reader)
-    assert [row["episodes"] for row in logged] == ["4", "8", "12", "16"]
-    assert logged[1]["eval_gamma_f_gbit"] == rows[1]["eval_gamma_f_gbit"] != ""
-    assert logged[1]["eval_online_gamma_f_gbit"] == "" != logged[-1]["eval_online_gamma_f_gbit"]
+        assert [row["episodes"] for row in reader] == ["4", "8", "12", "16"]
     # Once it holds an average, the window it averages is part of what the run is.
-    proc = train_cli(run, "--episodes", 24, "--resume", "--average-from-slots", 2)
+    proc = run_module("marl.train", "--resume", run, "--episodes", 24, "--average-from-slots", 2)
     assert proc.returncode == 2 and "average_from_slots (1 -> 2)" in proc.stderr
     assert load_checkpoint(original / "checkpoint.pt")["counters"]["episodes"] == 8
 
@@ -130,15 +150,15 @@ def test_a_second_training_into_a_busy_run_dir_says_who_holds_it(tmp_path):
     try:
         wait_for(run / ".lock")
         with pytest.raises(RunDirError, match=f"in use by pid {proc.pid}"):
-            Trainer(small_config(tmp_path, run_dir=str(run), overwrite=True)).run()
+            Trainer(small_config(tmp_path, run_dir=str(run)), overwrite=True).run()
         wait_for(run / "checkpoint.pt")
         with pytest.raises(RunDirError, match=f"in use by pid {proc.pid}"):
-            Trainer(small_config(tmp_path, run_dir=str(run), overwrite=True)).run()
+            Trainer(small_config(tmp_path, run_dir=str(run)), overwrite=True).run()
     finally:
         proc.send_signal(signal.SIGKILL)
         proc.communicate(timeout=60)
     # The kernel releases a dead process's lock: the directory is usable again.
-    assert train_cli(run, "--resume", "--minutes", 10, "--episodes", 8).returncode == 0
+    assert run_module("marl.train", "--resume", run, "--episodes", 8).returncode == 0
 
 
 def test_a_checkpoint_without_its_rng_state_is_one_clear_error_on_resume(tmp_path):
@@ -148,7 +168,7 @@ def test_a_checkpoint_without_its_rng_state_is_one_clear_error_on_resume(tmp_pat
     del data["rng"], data["digest"], data["format"]
     save_checkpoint(trainer.checkpoint_path, data)
     with pytest.raises(CheckpointError, match=r"lacks \['rng'\]"):
-        Trainer(small_config(tmp_path, episodes=8, resume=True)).run()
+        Trainer(small_config(tmp_path, episodes=8), resume=True).run()
 
 
 def test_damaged_or_diverged_weights_are_refused(tmp_path):
@@ -188,50 +208,3 @@ def test_a_logged_run_prints_progress_lines(tmp_path, monkeypatch, capsys):
     Trainer(small_config(tmp_path, episodes=12)).run()
     lines = [line for line in capsys.readouterr().err.splitlines() if line.startswith("episode")]
     assert lines and lines[-1].startswith("episode 12/12,") and "min left" in lines[0]
-
-
-def test_a_run_started_from_another_begins_with_the_weights_it_deploys(tmp_path):
-    source = Trainer(
-        small_config(tmp_path, episodes=8, run_dir=str(tmp_path / "src"), average_from_slots=1)
-    )
-    source.run()
-    src = load_checkpoint(source.checkpoint_path)
-    assert src["averaged"] > 0
-    # A batch larger than what is collected: no update, so the run still holds where it began.
-    tuned = Trainer(
-        small_config(
-            tmp_path,
-            episodes=4,
-            batch_episodes=8,
-            run_dir=str(tmp_path / "new"),
-            init_from=str(source.checkpoint_path),
-        )
-    )
-    tuned.run()
-    data = load_checkpoint(tuned.checkpoint_path)
-    assert data["counters"]["episodes"] == 4 and data["updates"] == 0
-    for key in ("agents", "target_agents"):
-        for name, weight in src["average_agents"].items():
-            assert torch.equal(data[key][name], weight)
-        assert not all(torch.equal(data[key][n], w) for n, w in src["agents"].items())
-    for key in ("mixer", "target_mixer"):
-        for name, weight in src["mixer"].items():
-            assert torch.equal(data[key][name], weight)
-
-
-def test_a_run_started_from_an_unlike_run_names_what_differs_and_writes_nothing(tmp_path):
-    source = Trainer(small_config(tmp_path, episodes=4, run_dir=str(tmp_path / "src")))
-    source.run()
-    proc = train_cli(
-        tmp_path / "timed", "--episodes", 4, "--input-time", "--init-from", source.checkpoint_path
-    )
-    assert proc.returncode == 2
-    assert "inputs.time = False, this run True" in proc.stderr
-    assert len(proc.stderr.strip().splitlines()) == 1
-    proc = train_cli(
-        tmp_path / "wider", "--episodes", 4, "--hidden", 24, "--init-from", source.checkpoint_path
-    )
-    assert proc.returncode == 2 and "does not fit this run's networks" in proc.stderr
-    for run in ("timed", "wider"):
-        assert not (tmp_path / run / "checkpoint.pt").exists()
-        assert not (tmp_path / run / "metrics.csv").exists()
