@@ -15,13 +15,9 @@ from pathlib import Path
 from env import Metrics, Plan, Scenario, evaluate_plan
 from env.scenario import to_dict
 from experiments import figures
-from marl.execution import (
-    check_compatible,
-    decision_latency,
-    load_policy,
-    local_rule_plans,
-    rollout_plans,
-)
+from marl.execution import check_compatible, load_policy, local_rule_plans, rollout_plans
+from marl.latency import decision_latency
+from marl.policy import members_of
 from policies.reference import hover_at_centres_plan, hover_at_start_plan
 from solvers.bcd import solve_scenario
 from solvers.bound import upper_bound_gbit
@@ -129,7 +125,7 @@ def run_comparison(
         training[name] = {
             "algo": policy.config.run.algo,
             "scheme": policy.config.run.scheme,
-            "members": len(policy.team.members),  # > 1: a seed ensemble, its budget summed
+            "members": len(members_of(policy.team)[0]),  # > 1: a seed ensemble, its budget summed
             # > 0: one network distilled from a seed ensemble (marl.distill), budget summed
             "teacher_members": policy.distillation.get("teacher_members", 0),
             "episodes": int(policy.counters.get("episodes", 0)),

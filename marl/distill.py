@@ -21,15 +21,76 @@ play, deciding as fast as one training's policy.
 from __future__ import annotations
 
 import dataclasses
+import os
 import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from cli import ArgumentParser, csv_text, field_help, run_cli, write_atomic
-from marl.config import DistillConfig
+from cli import ArgumentParser, add_fields, csv_text, run_cli, write_atomic
+from marl.config import at_least_one, flag_name
 
 # torch-backed modules are imported where they are used, so that --help answers at once.
+
+
+@dataclasses.dataclass
+class DistillConfig:
+    """The settings of `python -m marl.distill` (policy distillation)."""
+
+    teacher: str
+    """the policy to imitate: an ensemble of marl.ensemble (or any policy checkpoint)"""
+    student: str
+    """the checkpoint the student starts from: its settings, weights and mixer"""
+    out: str
+    """where the distilled checkpoint goes"""
+    rounds: int = 10
+    """rounds of data collection, each followed by `updates` updates and a validation"""
+    episodes: int = 256
+    """training episodes played per round (the first round's by the teacher, later ones' by
+    the student)"""
+    updates: int = 200
+    """student updates per round, each on `batch_episodes` whole stored episodes"""
+    batch_episodes: int = 16
+    """episodes in one update (whole episodes: the GRU runs from each one's start)"""
+    buffer_episodes: int = 2000
+    """the most recent episodes kept for training (older rounds' episodes drop out)"""
+    temperature: float = 0.01
+    """TAU of the softmax over Q / TAU: about the teacher's median gap between its best and
+    second-best Q-value (0.009 for GUs, 0.024 for UAVs in the shipped ensemble)"""
+    lr: float = 1e-4
+    """Adam learning rate"""
+    grad_clip: float = 10.0
+    """the gradient's largest norm"""
+    epsilon: float = 0.05
+    """exploration of the student's rounds (states just off its own path)"""
+    num_envs: int = 32
+    """episodes collected at once"""
+    validation_episodes: int = 100
+    """validation layouts (seeds 0.. of the validation stream) scored after every round"""
+    seed: int = 0
+    """seeds torch and the stream of training layouts (seed x 2^32 + episode)"""
+    threads: int = 0
+    """torch CPU threads (0 = torch's default)"""
+    overwrite: bool = False
+    """replace --out if it exists"""
+
+    def validate(self) -> None:
+        counts = ("rounds", "episodes", "updates", "batch_episodes", "num_envs")
+        at_least_one(self, (*counts, "validation_episodes"))
+        if self.buffer_episodes < self.batch_episodes:
+            raise ValueError(
+                f"--buffer-episodes: must be >= --batch-episodes ({self.batch_episodes}), "
+                f"got {self.buffer_episodes}"
+            )
+        for name in ("temperature", "lr", "grad_clip"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{flag_name(name)}: must be > 0, got {getattr(self, name)}")
+        if not 0 <= self.epsilon <= 1:
+            raise ValueError(f"--epsilon: must be in [0, 1], got {self.epsilon}")
+        if not 0 <= self.seed < 2**31:
+            raise ValueError(f"--seed: must be in [0, 2^31), got {self.seed}")
+        if os.path.exists(self.out) and not self.overwrite:
+            raise ValueError(f"--out: {self.out} exists (pass --overwrite to replace it)")
 
 
 def distillation_loss(student_q, teacher_q, avail, temperature: float):
@@ -49,22 +110,22 @@ def distillation_loss(student_q, teacher_q, avail, temperature: float):
 
 def chose_alike(student_q, teacher_q, avail):
     """Per decision, whether the student's greedy action is the teacher's; q [..., A]."""
-    from marl.rollout import greedy
+    from marl.policy import greedy
 
     return greedy(student_q, avail) == greedy(teacher_q, avail)
 
 
 def team_q_values(team, obs):
     """The Q-values a team acts on [B, L, N, A] per type over whole sequences obs [B, L, N, D]:
-    the members' mean for an ensemble (`marl.rollout.EnsembleTeam`)."""
+    the members' mean for an ensemble (`marl.policy.EnsembleTeam`)."""
     import torch
 
     from marl.learner import agent_q_values
-    from marl.rollout import member_input
+    from marl.policy import member_input, members_of
 
     qs = [
         agent_q_values(member, {k: member_input(x, read[k]) for k, x in obs.items()})
-        for member, read in zip(team.members, team.reads, strict=True)
+        for member, read in zip(*members_of(team), strict=True)
     ]
     return {k: torch.stack([q[k] for q in qs]).mean(0) for k in team.kinds}
 
@@ -76,10 +137,9 @@ class Distiller:
     def __init__(self, config: DistillConfig) -> None:
         import torch
 
-        from marl.checkpoint import load_checkpoint, reading
-        from marl.ensemble import check_alike, observes_and_acts
+        from marl.checkpoint import check_alike, load_checkpoint, observes_and_acts, reading
         from marl.execution import load_policy, policy_from
-        from marl.rollout import Team
+        from marl.policy import Team
 
         config.validate()
         self.config = config
@@ -191,6 +251,7 @@ def distill(config: DistillConfig, log=print) -> dict[str, Any]:
     import torch
 
     from marl.checkpoint import save_checkpoint
+    from marl.policy import members_of
 
     if config.threads:
         torch.set_num_threads(config.threads)
@@ -244,7 +305,7 @@ def distill(config: DistillConfig, log=print) -> dict[str, Any]:
         "counters": counters,
         "distillation": {
             "teacher": config.teacher,
-            "teacher_members": len(d.teacher.team.members),
+            "teacher_members": len(members_of(d.teacher.team)[0]),
             "student": config.student,
             "settings": dataclasses.asdict(config),
             "episodes": d.episodes_played,
@@ -262,17 +323,7 @@ def distill(config: DistillConfig, log=print) -> dict[str, Any]:
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = ArgumentParser(prog="python -m marl.distill", description=__doc__.split("\n\n")[0])
-    helps = field_help(DistillConfig)
-    for field in dataclasses.fields(DistillConfig):
-        flag, help_text = "--" + field.name.replace("_", "-"), helps.get(field.name)
-        if field.default is dataclasses.MISSING:
-            parser.add_argument(flag, required=True, help=help_text)
-        elif isinstance(field.default, bool):
-            parser.add_argument(flag, action="store_true", help=help_text)
-        else:
-            parser.add_argument(
-                flag, type=type(field.default), default=field.default, help=help_text
-            )
+    add_fields(parser, DistillConfig)
     args = parser.parse_args(argv)
     payload = distill(DistillConfig(**vars(args)))
     info = payload["distillation"]

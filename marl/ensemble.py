@@ -17,7 +17,6 @@ every extra any member takes and each member reads its own. Their network settin
 from __future__ import annotations
 
 import csv
-import dataclasses
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -25,9 +24,6 @@ from typing import Any
 from cli import ArgumentParser, csv_text, run_cli, write_atomic
 
 # torch-backed modules are imported where they are used, so that --help answers at once.
-
-# What every member must share: what its agents observe and how they act.
-SHARED_SCENARIO_KEYS = ("num_uavs", "num_users", "power_levels", "hover_action", "sense_range")
 
 
 def member_payload(path: str | Path) -> dict[str, Any]:
@@ -44,55 +40,12 @@ def member_payload(path: str | Path) -> dict[str, Any]:
     return {**member, "counters": dict(data.get("counters", {})), "source": str(path)}
 
 
-def how_it_observes_and_acts(member: dict[str, Any]) -> dict[str, Any]:
-    """`observes_and_acts` of a checkpoint payload (with its "source")."""
-    from env.scenario import from_dict
-    from marl.checkpoint import reading
-    from marl.config import TrainConfig
-
-    with reading(f"{member['source']}: not a usable policy checkpoint"):
-        config, scenario = TrainConfig.from_dict(member["config"]), from_dict(member["scenario"])
-    return observes_and_acts(config, scenario)
-
-
-def observes_and_acts(config, scenario) -> dict[str, Any]:
-    """The settings an ensemble's members must share, by name, of a training's config
-    (`marl.config.TrainConfig`) and scenario."""
-    from marl.inputs import effective_inputs
-
-    inputs = dataclasses.asdict(effective_inputs(config))
-    return {
-        "algo": config.run.algo,
-        "scheme": config.run.scheme,
-        **{key: getattr(scenario, key) for key in SHARED_SCENARIO_KEYS},
-        **{f"inputs.{key}": value for key, value in inputs.items()},
-    }
-
-
-def first_difference(mine: dict[str, Any], theirs: dict[str, Any]) -> tuple[str, Any, Any] | None:
-    """(setting, my value, their value) of the first setting in which two
-    `how_it_observes_and_acts` differ, or None."""
-    return next(((k, v, theirs[k]) for k, v in mine.items() if theirs[k] != v), None)
-
-
-def check_alike(
-    reference: dict[str, Any], other: dict[str, Any], sources: tuple[str, str], why: str
-) -> None:
-    """The settings `other` (`observes_and_acts` of the checkpoint sources[1]) must equal
-    `reference` (of sources[0]) in every setting `reference` holds; else the first
-    difference, named."""
-    differ = first_difference(reference, other)
-    if differ:
-        key, mine, theirs = differ
-        raise ValueError(
-            f"{sources[1]}: {key} = {theirs!r} but {sources[0]} has {key} = {mine!r}; {why}"
-        )
-
-
 def check_members(members: Sequence[dict[str, Any]]) -> None:
     """Members must observe and act alike; the first difference is named."""
     if len(members) < 2:
         raise ValueError(f"an ensemble needs at least 2 members, got {len(members)}")
+    from marl.checkpoint import check_alike, how_it_observes_and_acts
+
     first, reference = members[0], how_it_observes_and_acts(members[0])
     if reference["algo"] == "maddpg":
         raise ValueError(f"{first['source']}: MADDPG's actors have no Q-values to average")

@@ -1,34 +1,35 @@
 """Distributed execution of a trained policy (or the local rule) on evaluation layouts, every
-episode recorded as a plan and scored by `env.evaluate_plan`; decision latency on one CPU
-thread. `python -m marl.evaluate` is its command line.
+episode recorded as a plan and scored by `env.evaluate_plan`. `python -m marl.evaluate` is its
+command line; `marl.latency` times the decisions.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import statistics
-import time
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
 
 from env import Metrics, Plan, Scenario, UplinkEnv, evaluate_plan
 from env.scenario import from_dict
-from marl.checkpoint import deployed_agents, load_checkpoint, reading
-from marl.config import TrainConfig
-from marl.deploy import NumpyAgent, NumpyEnsemble
+from marl.checkpoint import deployed_agents, load_checkpoint, reading, settings_of
+from marl.config import InputConfig, TrainConfig
 from marl.inputs import AgentInputs, columns, effective_inputs, union_inputs
 from marl.learner import build_agents
-from marl.rollout import Actor, EnsembleTeam, RuleActor, SwappedTeam, Team, run_episodes
+from marl.policy import EnsembleTeam, Team
+from marl.rollout import Actor, explore, run_episodes
+from policies.local_rule import LocalRule
 
 
 @dataclasses.dataclass
 class Policy:
     """A trained team ready for distributed execution."""
 
-    team: Team
+    team: Team | EnsembleTeam
     config: TrainConfig
     trained_on: Scenario
     counters: dict[str, float] = dataclasses.field(default_factory=dict)
@@ -49,7 +50,7 @@ def policy_from(data: dict, path: str | Path) -> Policy:
     """The policy of a checkpoint's payload already loaded from `path` (`load_checkpoint`)."""
     members = data.get("members", [data])
     with reading(f"{path}: not a usable policy checkpoint"):
-        configs = [TrainConfig.from_dict(member["config"]) for member in members]
+        configs = [settings_of(member["config"]) for member in members]
         trained_on = from_dict(members[0]["scenario"])
         env = UplinkEnv(trained_on, 1, configs[0].run.scheme)
         # An ensemble's agents build every input any member takes; each member reads its own.
@@ -78,18 +79,54 @@ def check_compatible(policy: Policy, scenario: Scenario) -> None:
             )
 
 
-def rollout_plans(
-    policy: Policy, scenario: Scenario, seeds: Sequence[int], rule_for: str | None = None
-) -> list[tuple[Scenario, Plan, Metrics]]:
-    """Greedy episodes on the layouts of `seeds`; each (seed's scenario, plan, metrics).
-    With `rule_for` ("uav" or "user") the local rule plays those agents (`SwappedTeam`)."""
+def policy_env(policy: Policy, scenario: Scenario, num_envs: int) -> UplinkEnv:
+    """The env `policy` plays `scenario` in: it observes with the sensing range it was trained
+    with (e.g. full sensing); the physics, and the scoring, are the scenario's."""
     check_compatible(policy, scenario)
-    # The policy observes with the sensing range it was trained with (e.g. full sensing);
-    # the physics, and the scoring, are the scenario's.
-    sensing = scenario.replace(sense_range=policy.trained_on.sense_range)
-    env = policy.make_env(sensing, len(seeds))
-    team = policy.team if rule_for is None else SwappedTeam(env, policy.team, rule_for)
-    return play_layouts(env, team, scenario, seeds)
+    return policy.make_env(scenario.replace(sense_range=policy.trained_on.sense_range), num_envs)
+
+
+def rollout_plans(
+    policy: Policy, scenario: Scenario, seeds: Sequence[int]
+) -> list[tuple[Scenario, Plan, Metrics]]:
+    """Greedy episodes on the layouts of `seeds`; each (seed's scenario, plan, metrics)."""
+    return play_layouts(policy_env(policy, scenario, len(seeds)), policy.team, scenario, seeds)
+
+
+class RuleActor:
+    """The local rule (`policies.local_rule`) played as a policy on each agent's own
+    observation, a UAV's last move and its memory of its own past observations."""
+
+    inputs = InputConfig()  # the bare observations
+
+    def __init__(self, env: UplinkEnv) -> None:
+        self.rule = LocalRule(env.scenario, env.scheme)
+        self.kinds = ("uav", "user") if env.num_user_agents else ("uav",)
+
+    def initial_state(self, batch: int, counts: dict[str, int]) -> dict[str, Any]:
+        """Each UAV's last move (-1 = none yet) and its empty memory."""
+        shape = (batch, counts["uav"])
+        return {"uav": np.full(shape, -1), "memory": self.rule.initial_memory(shape)}
+
+    def act(
+        self,
+        obs: dict[str, torch.Tensor],
+        avail: dict[str, torch.Tensor],
+        hidden: dict[str, Any],
+        epsilon: float = 0.0,
+        generator: torch.Generator | None = None,
+    ) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
+        device = obs["uav"].device
+        uav, memory = self.rule.uav_actions(
+            obs["uav"].cpu().numpy(), hidden["uav"], hidden["memory"]
+        )
+        actions = {
+            "uav": explore(torch.from_numpy(uav).to(device), avail["uav"], epsilon, generator)
+        }
+        if "user" in self.kinds:
+            user = torch.from_numpy(self.rule.user_actions(obs["user"].cpu().numpy()))
+            actions["user"] = explore(user.to(device), avail["user"], epsilon, generator)
+        return actions, {"uav": actions["uav"].cpu().numpy(), "memory": memory}
 
 
 def local_rule_plans(
@@ -119,62 +156,6 @@ def play_layouts(
     return out
 
 
-def _median_us(step, repeats: int) -> float:
-    for _ in range(20):
-        step()
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        step()
-        times.append(time.perf_counter() - start)
-    return statistics.median(times) * 1e6
-
-
-def decision_latency(policy: Policy, scenario: Scenario, repeats: int = 300) -> dict[str, float]:
-    """Median microseconds of one agent's decision (batch 1, one CPU thread) and of a whole
-    team's slot (every agent's decision, one after another), for the torch networks and for
-    the numpy executor a deployed agent would run (`marl.deploy`), on inputs already built."""
-    env = policy.make_env(scenario, 1)
-    out = env.reset(seed=0)
-    inputs = AgentInputs(env, policy.team.inputs)
-    obs, _ = inputs.observe(out)
-    # An ensemble's agent runs every member's network (`marl.ensemble`).
-    team, kinds = policy.team, policy.team.kinds
-    deployed = {
-        k: NumpyAgent(team.agents[k])
-        if len(team.members) == 1
-        else NumpyEnsemble([m[k] for m in team.members], [r[k] for r in team.reads])
-        for k in kinds
-    }
-    obs = {k: obs[k][0] for k in kinds}
-    obs_np = {k: obs[k].numpy() for k in kinds}
-    one = team.initial_state(1, dict.fromkeys(kinds, 1))
-
-    def torch_step(kind: str, i: int):
-        return lambda: team.q_step(kind, obs[kind][i : i + 1], one[kind])[0].argmax(-1)
-
-    def numpy_step(kind: str, i: int):
-        agent = deployed[kind]
-        return lambda: agent.act(obs_np[kind][i], agent.initial_state())
-
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    result: dict[str, float] = {}
-    try:
-        with torch.inference_mode():
-            for name, make in (("torch", torch_step), ("numpy", numpy_step)):
-                per_agent = {k: _median_us(make(k, 0), repeats) for k in kinds}
-                steps = [make(k, i) for k in kinds for i in range(obs[k].shape[0])]
-                slot = _median_us(lambda steps=steps: [f() for f in steps], max(repeats // 5, 20))
-                prefix = "" if name == "torch" else "numpy_"
-                result.update({f"{prefix}{k}_agent_us": v for k, v in per_agent.items()})
-                result[f"{prefix}agent_us"] = max(per_agent.values())
-                result[f"{prefix}team_slot_us"] = slot
-    finally:
-        torch.set_num_threads(threads)
-    return result
-
-
 def summarize(results: list[tuple[Scenario, Plan, Metrics]]) -> dict:
     values = [m.fairness_weighted_gbit for _, _, m in results]
     return {
@@ -189,47 +170,5 @@ def summarize(results: list[tuple[Scenario, Plan, Metrics]]) -> dict:
             min(m.user_throughput_gbit) == 0 for _, _, m in results
         ),
         "plans_with_violations": sum(bool(m.violations) for _, _, m in results),
-        # How fast and how evenly the GUs get served: the slot (1-based) at which the k-th GU
-        # to get a first bit got it (T + 1 for one never served), and the worst-served GU's
-        # throughput over the mean GU's, each averaged over the episodes.
-        "first_service_slot_by_rank": np.mean(
-            [first_service_slots(m.rates) for _, _, m in results], 0
-        ).tolist(),
-        "worst_user_share_mean": statistics.mean(worst_user_share(m) for _, _, m in results),
         "per_episode_gbit": values,
     }
-
-
-def paired_difference(
-    mine: list[tuple[Scenario, Plan, Metrics]], theirs: list[tuple[Scenario, Plan, Metrics]]
-) -> dict:
-    """Two policies' episodes on the same layouts: the other's mean Gamma_f, and per layout
-    mine minus theirs (Gbit): its mean, the standard error of that mean, and on how many
-    layouts mine is ahead and behind."""
-    if [sc.seed for sc, _, _ in mine] != [sc.seed for sc, _, _ in theirs]:
-        raise ValueError("a paired difference needs both policies on the same layouts")
-    others = [m.fairness_weighted_gbit for _, _, m in theirs]
-    diff = [m.fairness_weighted_gbit - o for (_, _, m), o in zip(mine, others, strict=True)]
-    return {
-        "gbit_mean": statistics.mean(others),
-        "difference_gbit_mean": statistics.mean(diff),
-        "difference_gbit_se": statistics.stdev(diff) / len(diff) ** 0.5,
-        "ahead": sum(d > 0 for d in diff),
-        "behind": sum(d < 0 for d in diff),
-        "per_episode_gbit": others,
-    }
-
-
-def first_service_slots(rates: np.ndarray) -> np.ndarray:
-    """rates [T, M] -> the 1-based slot of each GU's first nonzero rate, sorted ascending
-    (T + 1 for a GU never served)."""
-    served = rates > 0
-    first = np.where(served.any(0), served.argmax(0) + 1, rates.shape[0] + 1)
-    return np.sort(first)
-
-
-def worst_user_share(metrics: Metrics) -> float:
-    """The lowest GU throughput of an episode over the mean GU's (1 = all equal, 0 = one GU
-    unserved)."""
-    throughput = np.asarray(metrics.user_throughput_gbit)
-    return float(throughput.min() / throughput.mean()) if throughput.mean() > 0 else 0.0

@@ -36,8 +36,6 @@ UAV_MEMORY_SEGMENTS = ("uav_memory_known", "uav_memory_dx", "uav_memory_dy", "ua
 # per side (100 m cells on the paper's 2000 m area: one move).
 COVERAGE_SEGMENTS = ("coverage_left", "coverage_dx", "coverage_dy")
 COVER_CELLS = 20
-# The shares never seen (`InputConfig.unseen`), one value each.
-UNSEEN_SEGMENTS = ("unseen_gus", "unmet_uavs")
 # A GU's own service (`InputConfig.own_service`), one value each.
 OWN_SERVICE_SEGMENTS = ("own_average", "own_served")
 
@@ -90,7 +88,6 @@ class AgentInputs:
         uav_extras += [(FORECAST_SEGMENT, m)] if inputs.forecast else []
         uav_extras += [(name, 1) for name in COVERAGE_SEGMENTS] if inputs.coverage else []
         uav_extras += [(name, u - 1) for name in UAV_MEMORY_SEGMENTS] if inputs.uav_memory else []
-        uav_extras += [(name, 1) for name in UNSEEN_SEGMENTS] if inputs.unseen else []
         user_extras = ([("agent_id", m)] if inputs.agent_id else []) + time
         user_extras += [(name, 1) for name in OWN_SERVICE_SEGMENTS] if inputs.own_service else []
         self.layouts = {
@@ -144,9 +141,6 @@ class AgentInputs:
             uav.append(self._cover(out.uav_obs))
         if inputs.uav_memory:
             uav.append(self._remember_uavs(out.uav_obs))
-        if inputs.unseen:
-            never = [self._never(memory, opts["dtype"]) for memory in (self.seen, self.met)]
-            uav.append(torch.stack(never, -1))
         if inputs.own_service and n_user:
             user.append(self._own_service(out))
         obs = {"uav": torch.cat(uav, -1)}
@@ -170,13 +164,6 @@ class AgentInputs:
             # as 1/t (`env.physics.running_average`); 0 before the first slot.
             parts.append(then * self.seen["at"] / max(self.t, 1))
         return torch.cat(parts, -1)
-
-    @staticmethod
-    def _never(memory: dict[str, torch.Tensor], dtype: torch.dtype) -> torch.Tensor:
-        """The share of a memory's entities never seen [B, U] (0 when there are none)."""
-        known = memory["known"]
-        n = known.shape[-1]
-        return (n - known.sum(-1)).to(dtype) / max(n, 1)
 
     def _own_service(self, out: EnvStep) -> torch.Tensor:
         """Each GU's own service after slot t [B, M, 2]: its average throughput (the state's,

@@ -91,12 +91,6 @@ class ValueDecompositionLearner:
             group["lr"] = lr
 
     @torch.no_grad()
-    def soft_update_targets(self, tau: float) -> None:
-        """Polyak averaging: target <- (1 - tau) target + tau online, after every update."""
-        for online, target in ((self.agents, self.target_agents), (self.mixer, self.target_mixer)):
-            _lerp(target, online, tau)
-
-    @torch.no_grad()
     def add_to_average(self) -> None:
         """Stochastic weight averaging: average <- average + (online - average) / n after the
         n-th update averaged, so that it is the mean of the n online snapshots."""
@@ -180,8 +174,6 @@ class ValueDecompositionLearner:
         grad_norm = torch.nn.utils.clip_grad_norm_(self.params, self.config.grad_clip)
         self.optimizer.step()
         self.updates += 1
-        if self.config.target_tau > 0:
-            self.soft_update_targets(self.config.target_tau)
         return {"loss": float(loss.detach()), "grad_norm": float(grad_norm), **info}
 
 

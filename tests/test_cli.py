@@ -19,6 +19,7 @@ COMMANDS = [
     "solvers.bcd_sca",
     "experiments.compare",
     "experiments.curves",
+    "experiments.diagnostics",
 ]
 
 PROBE = """

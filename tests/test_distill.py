@@ -18,6 +18,7 @@ from marl.distill import (
 from marl.ensemble import save_ensemble
 from marl.execution import load_policy
 from marl.inputs import AgentInputs
+from marl.policy import Team
 
 from .conftest import evaluate_on_tiny, run_module, without
 
@@ -147,9 +148,10 @@ def test_the_command_writes_the_best_validated_student_that_marl_evaluate_plays(
         DistillConfig(str(ensemble), str(out), str(tmp_path / "x.pt"), validation_episodes=5)
     )
     assert d.validate(d.student) == pytest.approx(info["validation_gbit"])
-    assert load_policy(out).team.members.__len__() == 1
+    student = load_policy(out)
+    assert isinstance(student.team, Team) and student.distillation["teacher"] == str(ensemble)
     report = evaluate_on_tiny(out)
-    assert report["members"] == 1 and report["distilled_from"] == str(ensemble)
+    assert report["episodes"] == 2 and report["latency"]["numpy_team_slot_us"] > 0
 
 
 @pytest.mark.parametrize(

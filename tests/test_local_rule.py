@@ -9,8 +9,8 @@ import pytest
 import torch
 
 from env import Scenario, UplinkEnv
-from marl.execution import first_service_slots, local_rule_plans, play_layouts, summarize
-from marl.rollout import RuleActor, availability, run_episodes
+from marl.execution import RuleActor, local_rule_plans, play_layouts, summarize
+from marl.rollout import availability, run_episodes
 from policies.local_rule import LocalRule
 
 from .conftest import run_module
@@ -165,20 +165,3 @@ def test_summary_counts_episodes_that_leave_a_user_unserved(tiny):
     sc, plan, m = results[1]
     starved = dataclasses.replace(m, user_throughput_gbit=[0.0, *m.user_throughput_gbit[1:]])
     assert summarize([results[0], (sc, plan, starved)])["episodes_with_an_unserved_user"] == 1
-
-
-def test_summary_says_when_each_user_is_first_served_and_how_the_worst_fares(tiny):
-    env = UplinkEnv(tiny, num_envs=1)
-    [(sc, plan, m)] = play_layouts(env, RuleActor(env), tiny, [0])
-    t = tiny.horizon
-    rates = np.zeros((t, 3))
-    rates[0, 1], rates[4, 0] = 1.0, 2.0  # GU 2 first served in slot 1, GU 1 in slot 5
-    shares = [1.0, 2.0, 0.0]  # GU 3 never served
-    made = dataclasses.replace(m, rates=rates, user_throughput_gbit=shares)
-    summary = summarize([(sc, plan, made), (sc, plan, m)])
-    first = first_service_slots(m.rates)
-    assert summary["first_service_slot_by_rank"] == pytest.approx(
-        (np.array([1, 5, t + 1]) + first) / 2
-    )
-    worst = min(m.user_throughput_gbit) / np.mean(m.user_throughput_gbit)
-    assert summary["worst_user_share_mean"] == pytest.approx(worst / 2)

@@ -19,7 +19,8 @@ from marl.execution import load_policy, rollout_plans
 from marl.inputs import AgentInputs
 from marl.learner import ValueDecompositionLearner, agent_q_values, build_agents, build_mixer
 from marl.mixers import QMixer, count_mixing_networks
-from marl.rollout import Team, run_episodes
+from marl.policy import Team
+from marl.rollout import run_episodes
 from marl.trainer import Trainer
 
 from .conftest import ROOT, assert_scheme_rules, run_module, small_config
@@ -159,7 +160,7 @@ def test_resume_continues_the_counters(tmp_path):
     first.run()
     updates = first.learner.updates
     assert updates > 0
-    second = Trainer(small_config(tmp_path, episodes=16, resume=True))
+    second = Trainer(small_config(tmp_path, episodes=16), resume=True)
     summary = second.run()
     assert summary["episodes"] == 16
     assert second.learner.updates > updates
@@ -316,37 +317,3 @@ def test_the_numpy_executor_decides_like_the_torch_network(tiny):
         q_np, h_np = agent.step(x[0].numpy(), h_np)
         assert q_np == pytest.approx(q_torch[0].numpy(), abs=1e-5)
         assert h_np == pytest.approx(h_torch[0, 0].numpy(), abs=1e-5)
-
-
-def test_against_pairs_two_policies_layout_by_layout(runs):
-    # What every "paired with the rule, se" in the docs is: per layout this policy's Gamma_f
-    # minus the other's, its mean, standard error, and the layouts each is ahead on.
-    tiny = ("--scenario", "scenarios/tiny.yaml", "--episodes", 4, "--json")
-    alone = {
-        name: json.loads(run_module("marl.evaluate", *source, *tiny).stdout)["per_episode_gbit"]
-        for name, source in (
-            ("a", ("--checkpoint", runs["a"])),
-            ("b", ("--checkpoint", runs["b"])),
-            ("rule", ("--local-rule",)),
-        )
-    }
-    for other in ("rule", "b"):
-        against = runs[other] if other == "b" else "rule"
-        proc = run_module("marl.evaluate", "--checkpoint", runs["a"], "--against", against, *tiny)
-        assert proc.returncode == 0, proc.stderr
-        pair = json.loads(proc.stdout)["against"]
-        diff = np.subtract(alone["a"], alone[other])
-        assert pair["per_episode_gbit"] == alone[other]
-        assert pair["difference_gbit_mean"] == pytest.approx(diff.mean())
-        assert pair["difference_gbit_se"] == pytest.approx(diff.std(ddof=1) / 2)
-        assert (pair["ahead"], pair["behind"]) == ((diff > 0).sum(), (diff < 0).sum())
-    text = run_module("marl.evaluate", "--checkpoint", runs["a"], "--against", "rule", *tiny[:-1])
-    assert "paired with the local rule on the same layouts" in text.stdout
-    assert not np.allclose(alone["a"], alone["rule"])  # the pairs differ, so the test can fail
-    for extra, message in (
-        (("--against", "missing.pt"), "--against: checkpoint 'missing.pt' does not exist"),
-        (("--against", "rule", "--episodes", 1), "--against needs at least 2 layouts, got 1"),
-    ):
-        proc = run_module("marl.evaluate", "--checkpoint", runs["a"], *tiny[:2], *extra)
-        assert proc.returncode == 2 and message in proc.stderr
-        assert len(proc.stderr.strip().splitlines()) == 1
