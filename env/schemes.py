@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import dataclasses
 import enum
-
-import torch
+from typing import TYPE_CHECKING
 
 from env.scenario import Scenario
+
+if TYPE_CHECKING:  # light to import: configs name a scheme without loading torch
+    import torch
 
 
 class Scheme(str, enum.Enum):
@@ -17,6 +19,16 @@ class Scheme(str, enum.Enum):
     TPC = "tpc"
     TC = "tc"
     FDMA_TAC = "fdma_tac"
+
+    @classmethod
+    def names(cls) -> tuple[str, ...]:
+        """Every scheme's name, as a config or a command line gives it."""
+        return tuple(s.value for s in cls)
+
+    @property
+    def gu_names_uav(self) -> bool:
+        """Whether a GU's action names the UAV it associates with (TAPC, FDMA-TAC)."""
+        return self in (Scheme.TAPC, Scheme.FDMA_TAC)
 
     @classmethod
     def parse(cls, value: str | Scheme) -> Scheme:
@@ -68,6 +80,8 @@ def decode_user_actions(
     TC: largest-g association at Pmax. FDMA-TAC: association; power Pmax.
     `gain` [B,U,M] is the slot's channel, used by the fixed largest-g rule.
     """
+    import torch
+
     b = power_values.shape[0]
     scheme = layout.scheme
     if scheme in (Scheme.TPC, Scheme.TC):

@@ -12,7 +12,9 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
-SCHEMES = ("tapc", "tpc", "tc", "fdma_tac")
+from env.schemes import Scheme
+
+SCHEMES = Scheme.names()
 METHODS = ("solver", "hover", "rule", "marl")
 BACKENDS = ("local", "ray")
 

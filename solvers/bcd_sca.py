@@ -22,7 +22,7 @@ import json
 import sys
 from collections.abc import Sequence
 
-from cli import ArgumentParser, format_metrics, run_cli
+from cli import ArgumentParser, add_fields, format_metrics, run_cli
 from solvers.settings import ASSOCIATIONS, SCHEMES, SURROGATES, SolverSettings
 
 
@@ -34,55 +34,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     parser.add_argument("--out", help="write the plan (.npz) here (never a plan with violations)")
     parser.add_argument("--json", action="store_true", help="print one JSON object only")
-    parser.add_argument(
-        "--association",
-        default=SolverSettings.association,
-        choices=ASSOCIATIONS,
-        help="how each round matches GUs to UAVs (solvers.association)",
-    )
-    parser.add_argument(
-        "--surrogate",
-        default=SolverSettings.surrogate,
-        choices=SURROGATES,
-        help="the fairness surrogate the convex blocks maximize",
-    )
-    parser.add_argument(
-        "--max-rounds", type=int, default=SolverSettings.max_rounds, help="BCD rounds at most"
-    )
-    parser.add_argument(
-        "--tol",
-        type=float,
-        default=SolverSettings.tol,
-        help="stop when the surrogate improves by less than this, relatively",
-    )
-    parser.add_argument(
-        "--refine-rounds",
-        type=int,
-        default=SolverSettings.refine_rounds,
-        help="rounds of exact scheduling and gradient on Gamma_f after BCD (0 = BCD/SCA alone)",
-    )
-    parser.add_argument(
-        "--time-limit",
-        type=float,
-        help="seconds after which no new round starts; the best plan so far is kept",
-    )
-    parser.add_argument(
-        "--restarts",
-        type=int,
-        default=SolverSettings.restarts,
-        help="extra starts refined beside BCD's best plan (roaming UAV first)",
-    )
-    parser.add_argument(
-        "--workers",
-        type=int,
-        default=SolverSettings.workers,
-        help="processes refining the starts at once",
-    )
-    parser.add_argument(
-        "--scheme",
-        default=SolverSettings.scheme,
-        choices=SCHEMES,
-        help="plan under this scheme's restrictions (docs/model.md, 'Schemes')",
+    add_fields(
+        parser,
+        SolverSettings,
+        types={"time_limit": float},
+        choices={"association": ASSOCIATIONS, "surrogate": SURROGATES, "scheme": SCHEMES},
     )
     parser.add_argument(
         "--bound",
@@ -91,15 +47,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     args = parser.parse_args(argv)
     settings = SolverSettings(
-        args.association,
-        args.surrogate,
-        args.max_rounds,
-        args.tol,
-        args.refine_rounds,
-        args.scheme,
-        args.time_limit,
-        args.restarts,
-        args.workers,
+        **{f.name: getattr(args, f.name) for f in dataclasses.fields(SolverSettings)}
     )
     # Imported after parsing: --help and argument errors answer without loading the solver.
     from env import load_scenario

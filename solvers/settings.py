@@ -5,35 +5,41 @@ from __future__ import annotations
 
 import dataclasses
 
+from env.schemes import Scheme
+
 # Association heuristics (`solvers.association`) and surrogates (`solvers.power`).
 ASSOCIATIONS = ("visit", "pf", "nearest")
-SCHEMES = ("tapc", "tpc", "tc", "fdma_tac")
+SCHEMES = Scheme.names()
 SURROGATES = ("pf", "maxmin", "alpha2")
 
 
 @dataclasses.dataclass(frozen=True)
 class SolverSettings:
-    """BCD/SCA options; the defaults are the best measured on the paper scenario."""
+    """BCD/SCA options; the defaults are the best measured on the paper scenario
+    (docs/solver.md). `python -m solvers.bcd_sca` takes each field as a flag."""
 
-    # nearest was best on seeds 0-9 of the paper scenario (benchmarks/solver_runtime.py).
-    association: str = "nearest"  # nearest | pf | visit
-    surrogate: str = "pf"  # pf (proportional fairness) | maxmin | alpha2 (alpha-fair, alpha=2)
+    association: str = "nearest"
+    """how each round matches GUs to UAVs (solvers.association: nearest, pf or visit)"""
+    surrogate: str = "pf"
+    """the fairness surrogate the convex blocks maximize: pf (proportional fairness), maxmin
+    or alpha2 (alpha-fair, alpha = 2)"""
     max_rounds: int = 4
-    tol: float = 1e-3  # stop when the surrogate improves by less than this, relatively
-    # Rounds of refinement on Gamma_f itself after BCD (solvers.refine: exact scheduling and a
-    # projected gradient); 0 = BCD/SCA alone, the solver before refinement.
+    """BCD rounds at most"""
+    tol: float = 1e-3
+    """stop when the surrogate improves by less than this, relatively"""
     refine_rounds: int = 8
-    # The scheme whose restrictions the plan obeys (docs/model.md, "Schemes").
+    """rounds of refinement on Gamma_f itself after BCD (exact per-slot scheduling and a
+    projected gradient, solvers.refine); 0 = BCD/SCA alone"""
     scheme: str = "tapc"
-    # Seconds after which no new round starts (the best plan so far is returned); None = none.
+    """plan under this scheme's restrictions (docs/model.md, "Schemes")"""
     time_limit: float | None = None
-    # Extra starts refined beside BCD's best plan: one roaming UAV per start while the others
-    # hover over a GU each, then BCD's candidate initial trajectories, then random partitions
-    # of the GUs among the UAVs; the best refined plan wins. The four roaming starts lifted
-    # seeds 0-9 of the paper scenario from 261.9 to 266.8 Gbit (docs/results.md).
+    """seconds after which no new round starts; the best plan so far is kept"""
     restarts: int = 4
-    # Processes refining the starts at once (1 = in this process).
+    """extra starts refined beside BCD's best plan: one roaming UAV per start while the others
+    hover over a GU each, then BCD's candidate initial trajectories, then random partitions of
+    the GUs among the UAVs; the best refined plan wins"""
     workers: int = 2
+    """processes refining the starts at once (1 = in this process)"""
 
     def __post_init__(self) -> None:
         if self.association not in ASSOCIATIONS:
