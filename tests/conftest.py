@@ -7,10 +7,38 @@ import numpy as np
 import pytest
 
 from env import load_scenario, physics
-from marl.config import TrainConfig
+from marl.config import InputConfig, LearnerConfig, TrainConfig
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = sorted((ROOT / "scenarios").glob("*.yaml"))
+
+
+# What makes a test slow here: a training, a solve, a compiled env, or a command run as a user
+# runs it (a new interpreter that imports torch). Such tests are marked `slow`, so that
+# `pytest -m "not slow"` is the fast loop; CI runs everything.
+SLOW_CALLS = (
+    "run_module(",
+    "run_cli(",
+    "subprocess.",
+    "Trainer(",
+    "distill(",
+    "train_cli(",
+    "evaluate_on_tiny(",
+    "solve_scenario(",
+    "compile=True",
+)
+SLOW_FIXTURES = {"runs", "tiny_checkpoint", "ensemble", "uninterrupted"}
+
+
+def pytest_collection_modifyitems(config, items):
+    import inspect
+
+    for item in items:
+        function = getattr(item, "function", None)
+        source = inspect.getsource(function) if function else ""
+        fixtures = set(getattr(item, "fixturenames", ()))
+        if any(call in source for call in SLOW_CALLS) or fixtures & SLOW_FIXTURES:
+            item.add_marker(pytest.mark.slow)
 
 
 @pytest.fixture(scope="session")
@@ -100,3 +128,53 @@ def assert_scheme_rules(plan, scenario, scheme: str) -> None:
         assert np.array_equal(plan.association, gain.argmax(1) + 1)
     if scheme in ("tc", "fdma_tac"):
         assert np.allclose(plan.power, scenario.p_max)
+
+
+ENTITY_INPUTS = InputConfig(time=True, last_action=True, memory=True, relative_scale="sense")
+# Every input an entity token reads (GU memory with its forecast, UAV memory, coverage) and
+# the own feature a GU may add (its own service).
+FULL_INPUTS = InputConfig(
+    time=True,
+    last_action=True,
+    memory=True,
+    forecast=True,
+    uav_memory=True,
+    coverage=True,
+    own_service=True,
+    relative_scale="sense",
+)
+
+
+def entity_team(env, hidden=16, seed=0, inputs_config=ENTITY_INPUTS, **learner):
+    """An untrained entity team (seeded) for the env's scheme."""
+    import torch
+
+    from marl.inputs import AgentInputs
+    from marl.learner import build_agents
+    from marl.policy import Team
+
+    torch.manual_seed(seed)
+    inputs = AgentInputs(env, inputs_config)
+    config = LearnerConfig(hidden, "entity", **learner)
+    return Team(build_agents(inputs, env.layout, config), inputs_config)
+
+
+def filled_buffer(tiny, episodes=4):
+    """A buffer holding `episodes` random episodes of an entity team on the tiny scenario;
+    (buffer, their batch, the team, the env)."""
+    from env import UplinkEnv
+    from marl.buffer import EpisodeBuffer
+    from marl.inputs import AgentInputs
+    from marl.rollout import run_episodes
+
+    env = UplinkEnv(tiny, num_envs=episodes)
+    team = entity_team(env)
+    inputs = AgentInputs(env, ENTITY_INPUTS)
+    shapes = {
+        "uav": (2, inputs.uav_dim, env.layout.num_uav_actions),
+        "user": (3, inputs.user_dim, env.layout.num_user_actions),
+    }
+    buffer = EpisodeBuffer(8, tiny.horizon, shapes, inputs.state_dim)
+    batch = run_episodes(env, team, seed=0, epsilon=lambda t: 1.0)
+    buffer.add(batch)
+    return buffer, batch, team, env

@@ -2,6 +2,7 @@
 
 import dataclasses
 
+import numpy as np
 import pytest
 import torch
 
@@ -93,12 +94,12 @@ def test_own_service_is_what_a_gu_sent(tiny):
 
 
 def test_an_agent_taking_fewer_inputs_reads_its_own_within_every_input(tiny):
-    # What an ensemble's member takes (`marl.rollout.EnsembleTeam`): its own inputs, read as
+    # What an ensemble's member takes (`marl.policy.EnsembleTeam`): its own inputs, read as
     # columns of the inputs of every member, equal the inputs it would build alone.
     members = [
         InputConfig(time=True, last_action=True),
         InputConfig(memory=True, forecast=True, coverage=True),
-        InputConfig(memory=True, uav_memory=True, unseen=True),
+        InputConfig(memory=True, uav_memory=True),
         InputConfig(agent_id=True, own_service=True),
     ]
     # Relative positions in sense-range units, so that a scale lost on the way would show.
@@ -126,3 +127,116 @@ def test_an_agent_taking_fewer_inputs_reads_its_own_within_every_input(tiny):
     other = AgentInputs(UplinkEnv(tiny.replace(num_users=4), num_envs=1), InputConfig())
     with pytest.raises(ValueError, match="segment 'gu_visible'"):
         columns(built[0].layouts["uav"], other.layouts["uav"])
+
+
+def away_from_a_gu(tiny):
+    """UAV 1 starts 50 m from GU 1 with 150 m sensing; flying +x it loses it after two moves."""
+    return tiny.replace(
+        sense_range=150.0,
+        uav_start=[[50.0, 100.0], [550.0, 550.0]],
+        user_positions=[[100.0, 100.0], [300.0, 300.0], [550.0, 450.0]],
+    )
+
+
+def test_memory_keeps_the_last_sight_of_a_gu_gone_out_of_range(tiny):
+    # One UAV flies away from a GU it starts next to: once out of range, the memory still
+    # holds where it saw it (relative to where the UAV is now) and how long ago.
+    s = away_from_a_gu(tiny)
+    env = UplinkEnv(s, dtype=torch.float64)
+    inputs = AgentInputs(env, InputConfig(memory=True))
+    lay, m = inputs.layouts["uav"], s.num_users
+    out = env.reset(seed=0)
+    obs, _ = inputs.observe(out)
+    assert obs["uav"][0, 0, lay["memory_known"]].tolist() == [1.0, 0.0, 0.0]
+    moves = torch.tensor([[0, 2]])  # UAV 1 flies +x, UAV 2 -x
+    last_sight = 0
+    for t in range(1, 4):
+        inputs.played(moves)
+        out = env.step(moves, torch.zeros(1, m, dtype=torch.long))
+        obs, _ = inputs.observe(out)
+        if out.uav_obs[0, 0, env.obs_layout.uav["gu_visible"]][0] > 0:
+            last_sight = t
+            xy = out.uav_obs[0, 0, env.obs_layout.uav["own_xy"]] * s.area
+    x = obs["uav"][0, 0]
+    assert x[env.obs_layout.uav["gu_visible"]][0] == 0  # now out of sight (250 m away)
+    assert x[lay["memory_known"]][0] == 1
+    assert last_sight == 2  # 150 m away after two moves: still in range
+    assert float(xy[0]) == pytest.approx(250.0)
+    flown = 3 * s.step_length
+    assert float(x[lay["memory_dx"]][0]) == pytest.approx((50.0 - flown) / s.area)
+    assert float(x[lay["memory_dy"]][0]) == pytest.approx(0.0)
+    assert float(x[lay["memory_age"]][0]) == pytest.approx(1 / s.horizon)
+    # A GU never seen is all zeros.
+    assert x[lay["memory_known"]][1] == 0 and x[lay["memory_dx"]][1] == 0
+
+
+def test_forecast_lowers_a_remembered_average_as_one_over_t(tiny):
+    # The same flight: GU 1 is served in slots 1-2 and last seen at slot 2; unserved since
+    # (it requests nobody), its average at slot t is the average then x 2 / t, and in sight
+    # the forecast is the average itself.
+    s = away_from_a_gu(tiny)
+    env = UplinkEnv(s, dtype=torch.float64)
+    inputs = AgentInputs(env, InputConfig(memory=True, forecast=True))
+    lay = inputs.layouts["uav"]
+    inputs.observe(env.reset(seed=0))
+    moves = torch.tensor([[0, 2]])
+    # GU 1 requests UAV 1 at full power in the first two slots, then nobody.
+    served = s.power_levels * 1 + (s.power_levels - 1)
+    for t in range(1, 6):
+        inputs.played(moves)
+        users = torch.tensor([[served if t <= 2 else 0, 0, 0]])
+        obs, _ = inputs.observe(env.step(moves, users))
+        x = obs["uav"][0, 0]
+        if t == 2:
+            average_then = float(x[lay["gu_average"]][0])
+            assert float(x[lay["memory_forecast"]][0]) == pytest.approx(average_then)
+    assert average_then > 0 and x[env.obs_layout.uav["gu_visible"]][0] == 0
+    assert float(x[lay["memory_forecast"]][0]) == pytest.approx(average_then * 2 / 5)
+    assert float(x[lay["memory_average"]][0]) == pytest.approx(average_then)
+
+
+def test_uav_memory_keeps_the_last_sight_of_another_uav(tiny):
+    # Two UAVs 100 m apart fly apart (200 m a slot relative): with 350 m sensing they still
+    # see each other after one slot, not after two; then each remembers where the other was.
+    s = tiny.replace(sense_range=350.0, uav_start=[[250.0, 300.0], [350.0, 300.0]])
+    env = UplinkEnv(s, dtype=torch.float64)
+    inputs = AgentInputs(env, InputConfig(uav_memory=True))
+    lay = inputs.layouts["uav"]
+    obs, _ = inputs.observe(env.reset(seed=0))
+    assert obs["uav"][0, :, lay["uav_memory_known"]].tolist() == [[1.0], [1.0]]
+    moves = torch.tensor([[2, 0]])  # UAV 1 flies -x, UAV 2 +x
+    for _ in range(2):
+        inputs.played(moves)
+        obs, _ = inputs.observe(env.step(moves, torch.zeros(1, 3, dtype=torch.long)))
+    x = obs["uav"][0, 0]
+    assert x[env.obs_layout.uav["uav_visible"]][0] == 0  # 500 m apart now
+    assert x[lay["uav_memory_known"]][0] == 1
+    # UAV 2 was last seen at slot 1 at 450 m; UAV 1 is at 50 m now.
+    assert float(x[lay["uav_memory_dx"]][0]) * s.area == pytest.approx(450.0 - 50.0)
+    assert float(x[lay["uav_memory_dy"]][0]) == pytest.approx(0.0)
+    assert float(x[lay["uav_memory_age"]][0]) == pytest.approx(1 / s.horizon)
+    # UAV 2 remembers UAV 1 the mirror way.
+    assert float(obs["uav"][0, 1, lay["uav_memory_dx"]][0]) * s.area == pytest.approx(-400.0)
+
+
+def test_coverage_points_to_the_nearest_spot_never_sensed(tiny):
+    # A 600 m area has 30 m cells; a UAV in a corner with 100 m sensing covers the cells whose
+    # centres lie within 100 m, and the nearest one left is just beyond that.
+    s = tiny.replace(sense_range=100.0, uav_start=[[0.0, 0.0], [600.0, 600.0]])
+    env = UplinkEnv(s, dtype=torch.float64)
+    inputs = AgentInputs(env, InputConfig(coverage=True))
+    lay = inputs.layouts["uav"]
+    obs, _ = inputs.observe(env.reset(seed=0))
+    x = obs["uav"][0, 0]
+    centres = (np.arange(20) + 0.5) * 30.0
+    dist = np.hypot(*np.meshgrid(centres, centres, indexing="ij"))
+    assert float(x[lay["coverage_left"]][0]) == pytest.approx((dist > 100.0).mean())
+    offset = np.array([float(x[lay["coverage_dx"]][0]), float(x[lay["coverage_dy"]][0])])
+    assert np.hypot(*offset) * s.area == pytest.approx(dist[dist > 100.0].min())
+    # The map remembers: after flying away, the corner stays covered.
+    moves = torch.tensor([[0, 2]])
+    for _ in range(3):
+        inputs.played(moves)
+        obs, _ = inputs.observe(env.step(moves, torch.zeros(1, 3, dtype=torch.long)))
+    left = float(obs["uav"][0, 0, lay["coverage_left"]][0])
+    assert left < (dist > 100.0).mean()

@@ -15,6 +15,7 @@ def test_the_paper_policy_and_every_scheme_are_shipped():
     assert ROOT / "checkpoints" / "hc_qmix_tapc_paper.pt" in SHIPPED
 
 
+@pytest.mark.slow  # plays every shipped policy on the paper scenario
 @pytest.mark.parametrize("path", SHIPPED, ids=lambda p: p.stem)
 def test_shipped_checkpoint_is_what_its_name_says(path, paper):
     policy = load_policy(path)
