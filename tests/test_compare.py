@@ -1,9 +1,12 @@
 """The comparison on tiny: every method and column, JSON, zero self-gap, figures, feasibility,
 and both notebooks executed."""
 
+import base64
 import importlib.util
 import json
 import os
+import subprocess
+import sys
 from pathlib import Path
 
 import nbformat
@@ -122,16 +125,51 @@ def _executor():
 
 
 @pytest.mark.parametrize("name", ["gap_and_latency", "paper_figures"])
-def test_notebooks_are_stored_with_their_figures_from_the_current_code(name):
+def test_notebooks_are_stored_with_their_outputs_and_figures(name):
     nb = nbformat.read(ROOT / "notebooks" / f"{name}.ipynb", as_version=4)
     code = [c for c in nb.cells if c.cell_type == "code"]
     assert all(c.get("outputs") for c in code), "a code cell has no output"
     images = [o for c in code for o in c.outputs if "image/png" in o.get("data", {})]
     assert images, "no figure is stored"
-    stored = nb.metadata.get("uav_uplink", {}).get("source_digest")
-    assert stored == _executor().source_digest(nb), (
-        "the stored outputs come from other code: run `python notebooks/execute.py`"
-    )
+
+
+def test_the_freshness_check_sees_a_changed_output_but_not_a_changed_duration():
+    import copy
+
+    executor = _executor()
+    stored = nbformat.read(ROOT / "notebooks" / "gap_and_latency.ipynb", as_version=4)
+    assert executor.first_difference(stored, copy.deepcopy(stored)) is None
+
+    def code(notebook):
+        return [c for c in notebook.cells if c.cell_type == "code"]
+
+    timed = copy.deepcopy(stored)
+    stream = code(timed)[1].outputs[0]  # "seed 0: BCD/SCA 250.3 Gbit in 17.32 s (bound ...)"
+    assert executor.DURATION.search(stream.text)
+    stream.text = executor.DURATION.sub("999.99 s", stream.text)
+    assert executor.first_difference(stored, timed) is None
+    stale = copy.deepcopy(stored)
+    code(stale)[1].outputs[0].text = stream.text.replace("BCD/SCA 2", "BCD/SCA 1", 1)
+    assert executor.first_difference(stored, stale).startswith("code cell 2: stored 'seed 0")
+    smaller = copy.deepcopy(stored)
+    figure = next(o for o in code(smaller)[2].outputs if "image/png" in o.get("data", {}))
+    figure.data["image/png"] = base64.b64encode(_png(8, 8)).decode()
+    assert executor.first_difference(stored, smaller).startswith("code cell 3")
+
+
+def _png(width: int, height: int) -> bytes:
+    """The first bytes of a PNG of that size: signature and IHDR chunk, all `shown` reads."""
+    import struct
+
+    return b"\x89PNG\r\n\x1a\n" + struct.pack(">I4sII", 13, b"IHDR", width, height) + bytes(5)
+
+
+def test_the_notebook_executor_answers_help_and_names_an_unknown_notebook():
+    script = str(ROOT / "notebooks" / "execute.py")
+    proc = subprocess.run([sys.executable, script, "--help"], capture_output=True, text=True)
+    assert proc.returncode == 0 and "--check" in proc.stdout
+    proc = subprocess.run([sys.executable, script, "nope"], capture_output=True, text=True)
+    assert proc.returncode == 2 and "unknown notebook 'nope'" in proc.stderr
 
 
 def test_a_policy_of_another_scenario_says_what_to_do_and_no_marl_runs_without_one(tmp_path):
