@@ -8,14 +8,21 @@ VENV=${VENV:-.venv}
 # multi-GB CUDA build. Set TORCH_SPEC to choose another (the package itself asks torch>=2.2).
 TORCH_SPEC=${TORCH_SPEC:-torch==2.13.0}
 
+# The install is done once per pyproject.toml and TORCH_SPEC: a stamp in the venv records
+# them, so a later call starts at once instead of importing torch, cvxpy and Ray to check.
+STAMP="$VENV/.uav-uplink-installed"
+
 setup() {
   if [ ! -x "$VENV/bin/python" ]; then
     python3 -m venv "$VENV"
   fi
-  if ! "$VENV/bin/python" -c "import cli, env, policies, marl, solvers, experiments, pytest, cvxpy, torch, ray" 2>/dev/null; then
+  wanted="$(sha256sum pyproject.toml | cut -d' ' -f1) $TORCH_SPEC"
+  if [ "$(cat "$STAMP" 2>/dev/null)" != "$wanted" ]; then
     "$VENV/bin/pip" install --quiet --upgrade pip
     "$VENV/bin/pip" install --quiet "$TORCH_SPEC"
     "$VENV/bin/pip" install --quiet -e ".[dev,cluster]"
+    "$VENV/bin/python" -c "import cli, env, policies, marl, solvers, experiments, cvxpy, torch, ray"
+    echo "$wanted" > "$STAMP"
   fi
 }
 
