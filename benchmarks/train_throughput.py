@@ -62,7 +62,7 @@ def main() -> None:
     parser.add_argument("--updates", type=int, default=10)
     args = parser.parse_args()
     recipe = load_recipe(args.config)
-    result: dict = {"config": args.config, "threads": torch.get_num_threads()}
+    result: dict = {"config": args.config}
     for k in (1, 32):
         result[f"collected_slots_per_s_K={k}"] = round(collection(recipe, k))
     own = updates(recipe, args.updates)
@@ -70,6 +70,7 @@ def main() -> None:
     result["recipe_updates"] = own
     result["whole_episode_updates"] = whole
     result["updates_per_s_ratio"] = round(own["updates_per_s"] / whole["updates_per_s"], 2)
+    result["threads"] = torch.get_num_threads()  # the recipe's, once a trainer has set it
     print(json.dumps(result, indent=2))
 
 
