@@ -160,7 +160,7 @@ class NumpyAgent:
 
 class NumpyEnsemble:
     """A seed ensemble's agent (`marl.ensemble`) in numpy: every member's network on its own
-    columns of the input (`reads`, as `marl.rollout.EnsembleTeam`'s; None: all of them), each
+    columns of the input (`reads`, as `marl.policy.EnsembleTeam`'s; None: all of them), each
     with its own hidden state, and the greedy action on their mean Q-values."""
 
     def __init__(self, nets, reads=None) -> None:

@@ -18,7 +18,7 @@ which an agent has on board.
 
 The rule is vectorized over any batch shape [...] (a batch of episodes and agents, or one
 agent on board with shape []); torch callers hand it
-`tensor.numpy()` views (`marl.rollout.RuleActor`, `marl.inputs`).
+`tensor.numpy()` views (`marl.execution.RuleActor`, `marl.inputs`).
 """
 
 from __future__ import annotations
@@ -32,16 +32,13 @@ from env.physics import DIRECTIONS
 from env.scenario import Scenario
 from env.schemes import Scheme
 
-# Weight of (distance / sense range)^2 against the normalized average throughput. On the paper
-# scenario (`python -m marl.evaluate --local-rule --episodes 100 --seed 1000`), with the
-# stateless first version of this rule, 0.2 gave 172.5 Gbit, 0 gave 167.1 and 0.6 gave 166.8;
-# with memory, on layouts 3000-3299 (below), 0.1 gave 188.9 against 0.2's 187.2.
+# Weight of (distance / sense range)^2 against the normalized average throughput: a near GU is
+# worth more than a far one of the same service. The constants below were chosen on layouts
+# 3000-3299 (docs/results.md, "The local rule's constants").
 DISTANCE_WEIGHT = 0.2
 # Exploration: while unseen GUs - unmet UAVs >= EXPLORE_MARGIN, during the first EXPLORE_SLOTS
-# slots. Chosen on layouts 3000-3299 (`--local-rule --episodes 300 --seed 3000`): margin 2 and
-# 25 slots gave 187.2 Gbit (27 episodes with a GU unserved); 15 slots 189.4 but 43 unserved;
-# 35 slots 185.4; 50 slots 183.8; no exploration 182.8 (79 unserved); margin 1 182.8,
-# margin 3 182.9. The stateless rule (no memory, straight-line search) gave 172.7.
+# slots, a UAV searches the spots it has not sensed instead of serving what it sees: a GU
+# nobody has found scores nothing, and Jain's index punishes that more than a late start.
 EXPLORE_MARGIN = 2
 EXPLORE_SLOTS = 25
 # How far clear of another UAV's reachable spots a move must land, in units of l_min.
