@@ -1,7 +1,13 @@
 """A PettingZoo `ParallelEnv` over one episode of `UplinkEnv` (batch of 1).
 
+    from env.pettingzoo_env import parallel_env
+    env = parallel_env("scenarios/paper.yaml", scheme="tapc")   # layouts="train" by default
+
 Agents are `uav_0..uav_{U-1}` and, when the scheme gives GUs decisions, `user_0..user_{M-1}`.
 Every agent is truncated at slot T; nobody terminates early. Rewards are the team reward.
+`reset(seed=K)` plays layout K of the adapter's stream of `env.layouts`: `train` unless asked,
+so that an outside trainer seeding its episodes 0, 1, 2, ... never trains on the evaluation
+layouts (`eval`, what the solver and every evaluation play) it will be scored on.
 """
 
 from __future__ import annotations
@@ -14,7 +20,8 @@ import torch
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from env.scenario import Scenario
+from env.layouts import Split
+from env.scenario import Scenario, load_scenario
 from env.schemes import Scheme
 from env.uplink_env import EnvStep, UplinkEnv
 
@@ -24,7 +31,17 @@ class UplinkParallelEnv(ParallelEnv):
 
     metadata = {"name": "uav_uplink_v0", "render_modes": []}
 
-    def __init__(self, scenario: Scenario, scheme: Scheme | str = Scheme.TAPC) -> None:
+    def __init__(
+        self,
+        scenario: Scenario,
+        scheme: Scheme | str = Scheme.TAPC,
+        layouts: Split | str = Split.TRAIN,
+    ) -> None:
+        try:
+            self.layouts = Split(layouts)
+        except ValueError:
+            allowed = ", ".join(s.value for s in Split)
+            raise ValueError(f"layouts: unknown value {layouts!r}; allowed: {allowed}") from None
         self._env = UplinkEnv(scenario, num_envs=1, scheme=scheme, dtype=torch.float64)
         self.scenario = scenario
         uavs = [f"uav_{i}" for i in range(scenario.num_uavs)]
@@ -60,7 +77,10 @@ class UplinkParallelEnv(ParallelEnv):
     ) -> tuple[dict[str, np.ndarray], dict[str, dict]]:
         options = options or {}
         self._last = self._env.reset(
-            seed=seed, uav_start=options.get("uav_start"), user_xy=options.get("user_xy")
+            seed=seed,
+            split=self.layouts,
+            uav_start=options.get("uav_start"),
+            user_xy=options.get("user_xy"),
         )
         self.agents = list(self.possible_agents)
         return self._observations(self._last), {agent: {} for agent in self.agents}
@@ -99,5 +119,34 @@ class UplinkParallelEnv(ParallelEnv):
         return self._last.state[0].numpy().astype(np.float32)
 
     def plan(self):
-        """The finished episode as a `Plan` for `env.evaluate_plan`."""
+        """The finished episode as a `Plan` (docs/model.md, "Plans"): score it with
+        `env.evaluate_plan(env.episode_scenario(), env.plan())`."""
         return self._env.plan(0)
+
+    def episode_scenario(self) -> Scenario:
+        """The scenario with this episode's layout, against which its plan is checked."""
+        return self._env.episode_scenario(0)
+
+
+def parallel_env(
+    scenario: Scenario | str = "scenarios/paper.yaml",
+    scheme: Scheme | str = Scheme.TAPC,
+    layouts: Split | str = Split.TRAIN,
+) -> UplinkParallelEnv:
+    """The parallel env of a scenario (a `Scenario` or a YAML path), PettingZoo's factory
+    convention; `layouts` names the stream `reset(seed)` draws from (train, validation, eval)."""
+    if not isinstance(scenario, Scenario):
+        scenario = load_scenario(scenario)
+    return UplinkParallelEnv(scenario, scheme, layouts)
+
+
+def env(
+    scenario: Scenario | str = "scenarios/paper.yaml",
+    scheme: Scheme | str = Scheme.TAPC,
+    layouts: Split | str = Split.TRAIN,
+):
+    """The same env in PettingZoo's AEC form (agents act one after another), by PettingZoo's
+    own conversion."""
+    from pettingzoo.utils.conversions import parallel_to_aec
+
+    return parallel_to_aec(parallel_env(scenario, scheme, layouts))
