@@ -15,13 +15,13 @@ import time
 
 import torch
 
-from marl.config import TrainConfig, load_recipe
+from marl.config import TrainConfig, flat_settings, load_recipe
 from marl.trainer import Trainer
 
 
 def trainer_for(recipe: dict, num_envs: int, **settings) -> Trainer:
     """A trainer of the recipe with K = num_envs, a small buffer, nothing written."""
-    flat = {k: v for values in recipe.values() for k, v in values.items()}
+    flat = flat_settings(recipe)
     flat.update(num_envs=num_envs, episodes=1, buffer_episodes=64, **settings)
     return Trainer(TrainConfig.flat(**{**flat, "run_dir": "/tmp/train_throughput"}))
 

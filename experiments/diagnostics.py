@@ -131,7 +131,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.against and args.episodes < 2:
         raise ValueError(f"--episodes: --against needs at least 2 layouts, got {args.episodes}")
     from env import load_scenario
-    from marl.execution import load_policy, local_rule_plans, play_layouts, policy_env, summarize
+    from marl.execution import (
+        load_policy,
+        local_rule_plans,
+        play_layouts,
+        policy_env,
+        rollout_plans,
+        summarize,
+    )
 
     scenario = load_scenario(args.scenario)
     # Loaded first, so that a bad checkpoint is refused before anything is played.
@@ -154,11 +161,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     report = {"policy": name, "rule_for": args.rule_for, "seeds": [seeds[0], seeds[-1]]}
     report.update(summarize(results), **service(results))
     if args.against:
-        theirs = local_rule_plans(scenario, seeds)
-        if other is not None:
-            theirs = play_layouts(
-                policy_env(other, scenario, len(seeds)), other.team, scenario, seeds
-            )
+        theirs = (
+            local_rule_plans(scenario, seeds)
+            if other is None
+            else rollout_plans(other, scenario, seeds)
+        )
         report["against"] = {"policy": args.against, **paired_difference(results, theirs)}
     if args.json:
         print(json.dumps(report))

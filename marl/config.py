@@ -254,6 +254,9 @@ class InputConfig:
 
 
 GROUPS = {"run": RunConfig, "learner": LearnerConfig, "inputs": InputConfig}
+# Settings a resumed run may change: how long it runs, on what hardware and in which directory
+# (a run copied to a new one continues there, the original untouched), not what it learns.
+RESUME_MAY_CHANGE = ("run_dir", "episodes", "minutes", "threads", "device", "checkpoint_minutes")
 
 
 @dataclasses.dataclass
@@ -336,6 +339,12 @@ def load_recipe(path: str | Path, _within: tuple[Path, ...] = ()) -> dict[str, d
     except (TypeError, ValueError) as exc:
         raise ValueError(f"--config {path}: {exc}") from None
     return recipe
+
+
+def flat_settings(groups: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """Grouped settings (a recipe, `TrainConfig.to_dict()`) as flat field names, as the
+    command line and `TrainConfig.flat` take them."""
+    return {name: value for values in groups.values() for name, value in values.items()}
 
 
 def field_group(name: str) -> str:

@@ -18,11 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from marl.checkpoint import settings_of
-from marl.config import TrainConfig
-
-# Settings a resumed run may change: how long it runs, on what hardware and in which directory
-# (a run copied to a new one continues there, the original untouched), not what it learns.
-RESUME_MAY_CHANGE = ("run_dir", "episodes", "minutes", "threads", "device", "checkpoint_minutes")
+from marl.config import RESUME_MAY_CHANGE, TrainConfig
 
 
 class RunDirError(ValueError):

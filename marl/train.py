@@ -27,10 +27,18 @@ from pathlib import Path
 from typing import Any
 
 from cli import ArgumentParser, add_fields, run_cli
-from marl.config import GROUPS, TrainConfig, field_group, flag_name, load_recipe
+from marl.config import (
+    GROUPS,
+    RESUME_MAY_CHANGE,
+    TrainConfig,
+    field_group,
+    flag_name,
+    flat_settings,
+    load_recipe,
+)
 
-# What a resumed run may be given again: how long it runs and on what (`marl.run_dir`).
-RESUME_FLAGS = ("episodes", "minutes", "threads", "device", "checkpoint_minutes")
+# What a resumed run may be given again (its directory is the one it resumes in).
+RESUME_FLAGS = tuple(name for name in RESUME_MAY_CHANGE if name != "run_dir")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -79,8 +87,7 @@ def resumed_settings(run_dir: str, given: dict[str, Any]) -> dict[str, Any]:
         raise ValueError(f"--resume: {run_dir!r} holds no checkpoint.pt to resume")
     data = load_checkpoint(path)
     saved = settings_of(data["config"]).to_dict()
-    settings = {k: v for values in saved.values() for k, v in values.items()}
-    settings = {**settings, **given, "run_dir": run_dir}
+    settings = {**flat_settings(saved), **given, "run_dir": run_dir}
     done, spent = data.get("counters", {}), []
     episodes, minutes = settings["episodes"], settings["minutes"]
     if episodes is not None and done.get("episodes", 0) >= episodes:
@@ -105,7 +112,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         settings = resumed_settings(resume, given)
     else:
         recipe = load_recipe(recipe_file) if recipe_file else {}
-        settings = {k: v for values in recipe.values() for k, v in values.items()} | given
+        settings = flat_settings(recipe) | given
     config = TrainConfig.flat(**settings)
     run = config.run
     if run.episodes is None and run.minutes is None:

@@ -5,7 +5,7 @@ written before a setting was removed still load (`marl.checkpoint.settings_of`).
 import pytest
 
 from marl.checkpoint import CheckpointError, load_checkpoint, settings_of
-from marl.config import TrainConfig, load_recipe
+from marl.config import TrainConfig, flat_settings, load_recipe
 
 from .conftest import ROOT, run_module
 
@@ -14,7 +14,7 @@ RECIPES = sorted((ROOT / "configs").glob("*.yaml"))
 
 def resolved(path) -> dict:
     recipe = load_recipe(path)
-    return TrainConfig.flat(**{k: v for g in recipe.values() for k, v in g.items()}).to_dict()
+    return TrainConfig.flat(**flat_settings(recipe)).to_dict()
 
 
 def test_every_shipped_checkpoint_has_a_recipe():
