@@ -88,8 +88,9 @@ def parse_seeds(text: str) -> list[int]:
 
 
 def add_policy_and_layouts(parser: argparse.ArgumentParser) -> None:
-    """The options of a command that plays one policy on evaluation layouts: --checkpoint C or
-    --local-rule, --scenario, --episodes N and --seed K (layouts K..K+N-1), --json."""
+    """The options of a command that plays policies on evaluation layouts: --checkpoint C,
+    --local-rule or --policy [NAME=]TARGET ..., --scenario, --episodes N and --seed K
+    (layouts K..K+N-1), --json."""
     source = parser.add_mutually_exclusive_group(required=True)
     source.add_argument(
         "--checkpoint",
@@ -99,6 +100,14 @@ def add_policy_and_layouts(parser: argparse.ArgumentParser) -> None:
         "--local-rule",
         action="store_true",
         help="play the local rule (policies.local_rule, TAPC) instead of a checkpoint",
+    )
+    source.add_argument(
+        "--policy",
+        action="append",
+        metavar="[NAME=]TARGET",
+        help="a distributed policy (repeatable): 'rule', a checkpoint .pt, or MODULE:FACTORY "
+        "with MODULE a module or a .py file and FACTORY(scenario) -> policy (docs/usage.md); "
+        "NAME names its row",
     )
     parser.add_argument(
         "--scenario", default="scenarios/paper.yaml", help="scenario YAML (physics and scoring)"

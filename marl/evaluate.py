@@ -1,14 +1,17 @@
-"""Distributed execution of a trained policy, scored by the env's plan evaluator.
+"""Distributed execution of policies, scored by the env's plan evaluator.
 
-    python -m marl.evaluate (--checkpoint C | --local-rule) [--scenario S] [--episodes N]
-        [--seed K] [--json] [--save-plans DIR]
+    python -m marl.evaluate (--checkpoint C | --local-rule | --policy [NAME=]TARGET ...)
+        [--scenario S] [--episodes N] [--seed K] [--json] [--save-plans DIR]
 
 Episode i is played on layout K + i of `env.layouts` (the layouts the solver and the
-comparison see; training never plays them). Each agent acts greedily on its own observation
-and GRU state (eq. (27)); each episode is recorded as a plan and scored by `env.evaluate_plan`.
-Decision latency is the median time of one agent's step (batch 1, one CPU thread) and of a
-whole team's slot (every agent's step, one after another). Paired differences between two
-policies and other diagnostics are `python -m experiments.diagnostics`.
+comparison see; training never plays them). Each agent acts on its own observation and what
+it holds on board (a checkpoint's agents greedily on their GRU state, eq. (27)); each episode
+is recorded as a plan and scored by `env.evaluate_plan`. `--policy` takes `rule`, a checkpoint
+or a user's MODULE:FACTORY (`policies.interface`, docs/usage.md), several times for several
+rows. Decision latency is measured one way for every policy (`policies.play`): the median of
+one agent's `act` and of a whole team's slot, batch 1, one CPU thread, input building
+included. Paired differences between two policies and other diagnostics are
+`python -m experiments.diagnostics`.
 """
 
 from __future__ import annotations
@@ -28,43 +31,42 @@ def main(argv: Sequence[str] | None = None) -> int:
     seeds = layout_seeds(args)
     # Imported after parsing: --help and argument errors answer without loading torch.
     from env import load_scenario
-    from marl.execution import load_policy, local_rule_plans, rollout_plans, summarize
-    from marl.latency import decision_latency
+    from marl.execution import summarize
+    from marl.onboard import CheckpointPolicy, chosen_policies, play
+    from policies.play import decision_latency
 
     scenario = load_scenario(args.scenario)
-    report: dict = {}
-    if args.local_rule:
-        results = local_rule_plans(scenario, seeds)
-        report.update(summarize(results), checkpoint=None, algo="local_rule", scheme="tapc")
-    else:
-        policy = load_policy(args.checkpoint)
-        results = rollout_plans(policy, scenario, seeds)
-        report.update(summarize(results), checkpoint=args.checkpoint)
-        report.update(algo=policy.config.run.algo, scheme=policy.config.run.scheme)
-        report["latency"] = decision_latency(policy, scenario)
-    report["seeds"] = [seeds[0], seeds[-1]]
+    chosen = chosen_policies(args, scenario)
+    reports, plans = [], []
+    for name, policy in chosen:
+        results = play(policy, scenario, seeds, name)
+        report = {"policy": name, **summarize(results), "scheme": policy.scheme}
+        if isinstance(policy, CheckpointPolicy):
+            report.update(checkpoint=policy.path, algo=policy.policy.config.run.algo)
+        report["latency"] = decision_latency(policy, scenario, name=name)
+        report["seeds"] = [seeds[0], seeds[-1]]
+        reports.append(report)
+        plans.append([plan for _, plan, _ in results])
+    # Written once every policy has played: a policy that breaks the interface leaves nothing.
     if args.save_plans:
-        for (_, plan, _), seed in zip(results, seeds, strict=True):
-            plan.save(Path(args.save_plans) / f"plan_seed{seed}.npz")
-    if args.json:
-        print(json.dumps(report))
-        return 0
-    print(
-        f"{report['algo']}/{report['scheme']} on {report['episodes']} layouts (seeds "
-        f"{seeds[0]}-{seeds[-1]}): Gamma_f {report['fairness_weighted_gbit_mean']:.2f} "
-        f"+- {report['fairness_weighted_gbit_std']:.2f} Gbit, total "
-        f"{report['total_gbit_mean']:.2f} Gbit, final Jain {report['final_jain_mean']:.3f}, "
-        f"collisions {report['collisions']}, plans with violations "
-        f"{report['plans_with_violations']}"
-    )
-    if args.local_rule:
-        return 0
-    lat = report["latency"]
-    print(
-        f"decision latency (batch 1, one CPU thread): {lat['agent_us']:.0f} us per agent and "
-        f"{lat['team_slot_us']:.0f} us per team slot with torch; {lat['numpy_agent_us']:.0f} us "
-        f"and {lat['numpy_team_slot_us']:.0f} us with the numpy executor of marl.deploy"
-    )
+        for (name, _), played in zip(chosen, plans, strict=True):
+            folder = Path(args.save_plans) / (name if len(chosen) > 1 else "")
+            for plan, seed in zip(played, seeds, strict=True):
+                plan.save(folder / f"plan_seed{seed}.npz")
+    for report in reports:
+        if args.json:
+            print(json.dumps(report))
+            continue
+        lat = report["latency"]
+        print(
+            f"{report['policy']} ({report['scheme']}) on {report['episodes']} layouts (seeds "
+            f"{seeds[0]}-{seeds[-1]}): Gamma_f {report['fairness_weighted_gbit_mean']:.2f} "
+            f"+- {report['fairness_weighted_gbit_std']:.2f} Gbit, total "
+            f"{report['total_gbit_mean']:.2f} Gbit, final Jain {report['final_jain_mean']:.3f}, "
+            f"collisions {report['collisions']}, plans with violations "
+            f"{report['plans_with_violations']}; decision latency (batch 1, one CPU thread) "
+            f"{lat['agent_us']:.0f} us per agent, {lat['team_slot_us']:.0f} us per team slot"
+        )
     return 0
 
 

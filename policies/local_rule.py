@@ -227,3 +227,55 @@ class LocalRule:
         if self.scheme is Scheme.FDMA_TAC:
             return association
         raise ValueError("the local rule has no GU action under TC (GUs are not agents there)")
+
+
+class _RuleUav:
+    """One UAV playing the rule on board: its memory and its last move are its own."""
+
+    def __init__(self, rule: LocalRule) -> None:
+        self.rule = rule
+        self.reset()
+
+    def reset(self) -> None:
+        self.last_move = np.array(-1)
+        self.memory = self.rule.initial_memory()
+
+    def act(self, obs: np.ndarray, avail: np.ndarray, own: None) -> int:
+        move, self.memory = self.rule.uav_actions(obs, self.last_move, self.memory)
+        self.last_move = move
+        return int(move)
+
+
+class _RuleUser:
+    """One GU playing the rule: it needs nothing but its observation."""
+
+    def __init__(self, rule: LocalRule) -> None:
+        self.rule = rule
+
+    def reset(self) -> None:
+        pass
+
+    def act(self, obs: np.ndarray, avail: np.ndarray, own: np.ndarray | None) -> int:
+        return int(self.rule.user_actions(obs))
+
+
+class LocalRulePolicy:
+    """The rule through the distributed-policy interface (`policies.interface`): each agent
+    on its own observation (and a UAV on its own memory); `sense_range` None observes with the
+    scenario's."""
+
+    def __init__(
+        self, scenario: Scenario, scheme: Scheme | str = Scheme.TAPC, sense_range=None
+    ) -> None:
+        self.scheme = Scheme.parse(scheme).value
+        self.sense_range = sense_range
+        sensing = scenario if sense_range is None else scenario.replace(sense_range=sense_range)
+        self.rule = LocalRule(sensing, self.scheme)
+
+    def agent(self, kind: str, index: int):
+        return _RuleUav(self.rule) if kind == "uav" else _RuleUser(self.rule)
+
+
+def make(scenario: Scenario) -> LocalRulePolicy:
+    """The factory `--policy policies.local_rule:make` (or `--policy rule`) names."""
+    return LocalRulePolicy(scenario)

@@ -1,0 +1,254 @@
+"""Checkpoints on board: every kind of trained policy (one training, a seed ensemble, a
+distilled network) as agents of the distributed-policy interface (`policies.interface`), in
+numpy without torch: each agent builds its own input from its own observations
+(`OnboardInputs`, the per-agent twin of `marl.inputs.AgentInputs`) and runs its network with
+the executor of `marl.deploy`. They take exactly the decisions of the batched torch team
+(tests/test_interface.py).
+
+`distributed_policy(target, scenario)` resolves what `--policy` and `--against` name: `rule`,
+a checkpoint `.pt`, or a user's `MODULE:FACTORY`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from env import ObsLayout, Scenario
+from env.observations import RELATIVE_SEGMENTS
+from marl.config import InputConfig
+from marl.deploy import NumpyAgent, NumpyEnsemble
+from marl.execution import Policy, check_compatible, load_policy
+from marl.inputs import COVER_CELLS
+from marl.policy import members_of
+from policies.interface import PolicyError, load_factory, make_policy
+from policies.local_rule import LocalRulePolicy
+
+RULE = "rule"
+
+
+class OnboardInputs:
+    """One agent's input (`marl.inputs`, in its order) built from its own observations, slot
+    after slot: `observe(obs, own)` each slot, `played(move)` after a UAV's move."""
+
+    def __init__(self, kind: str, index: int, scenario: Scenario, inputs: InputConfig, moves: int):
+        self.kind, self.index, self.inputs, self.moves = kind, index, inputs, moves
+        self.scenario, s = scenario, scenario
+        self.layout = getattr(ObsLayout.of(s), kind)
+        self.relative = s.area / s.sense_range if inputs.relative_scale == "sense" else None
+        self.rescaled = [self.layout[n] for n in RELATIVE_SEGMENTS[kind]]
+        count = s.num_uavs if kind == "uav" else s.num_users
+        self.agent_id = np.eye(count, dtype=np.float32)[index]
+        centres = ((np.arange(COVER_CELLS, dtype=np.float64) + 0.5) / COVER_CELLS).astype(
+            np.float32
+        )
+        self.cells = np.stack(np.meshgrid(centres, centres, indexing="ij"), -1).reshape(-1, 2)
+        self.near_sq = np.float32((s.sense_range / s.area) ** 2)
+        self.reset()
+
+    def reset(self) -> None:
+        self.t = 0
+        self.last_move = -1
+        self.seen = self.met = self.covered = None
+
+    def played(self, move: int) -> None:
+        self.last_move = move
+
+    def observe(self, obs: np.ndarray, own: np.ndarray | None) -> np.ndarray:
+        """This slot's input [D] from the agent's observation [obs] (and a GU's `own`)."""
+        inputs, f32 = self.inputs, np.float32
+        x = obs.astype(f32, copy=True)
+        if self.relative is not None:
+            for part in self.rescaled:
+                x[part] *= f32(self.relative)
+        parts = [x]
+        if inputs.agent_id:
+            parts.append(self.agent_id)
+        if inputs.time:
+            parts.append(np.array([f32(self.t) / f32(self.scenario.horizon)], f32))
+        if self.kind == "uav":
+            if inputs.last_action:
+                one_hot = np.zeros(self.moves, f32)
+                if self.last_move >= 0:
+                    one_hot[self.last_move] = 1.0
+                parts.append(one_hot)
+            if inputs.memory:
+                parts.append(self._remember(obs))
+            if inputs.coverage:
+                parts.append(self._cover(obs))
+            if inputs.uav_memory:
+                parts.append(self._remember_uavs(obs))
+        elif inputs.own_service:
+            parts.append(own.astype(f32))
+        self.t += 1
+        return np.concatenate(parts)
+
+    def _remember(self, obs: np.ndarray) -> np.ndarray:
+        """`AgentInputs._remember` for this UAV."""
+        average = obs[self.layout["gu_average"]]
+        self.seen, parts = self._last_sight(self.seen, obs, "gu", {"average": average})
+        then = self.seen["average"] * parts[0]
+        parts.append(then)
+        if self.inputs.forecast:
+            parts.append(then * self.seen["at"] / np.float32(max(self.t, 1)))
+        return np.concatenate(parts)
+
+    def _remember_uavs(self, obs: np.ndarray) -> np.ndarray:
+        """`AgentInputs._remember_uavs` for this UAV."""
+        self.met, parts = self._last_sight(self.met, obs, "uav")
+        return np.concatenate(parts)
+
+    def _last_sight(self, memory, obs, entity, values=None):
+        """`AgentInputs._last_sight` for this UAV: (the memory with `obs` taken in, its parts
+        seen once, relative x and y of the last sight from here, slots since / T)."""
+        lay, values, f32 = self.layout, values or {}, np.float32
+        visible = obs[lay[f"{entity}_visible"]] > 0
+        own = obs[lay["own_xy"]]
+        xy = own + np.stack([obs[lay[f"{entity}_dx"]], obs[lay[f"{entity}_dy"]]], -1)
+        now = np.full(len(visible), self.t, f32)
+        if memory is None:
+            memory = {"known": visible, "xy": xy, "at": np.zeros_like(now)}
+            memory.update({k: np.zeros_like(v) for k, v in values.items()})
+        memory = {
+            "known": memory["known"] | visible,
+            "xy": np.where(visible[:, None], xy, memory["xy"]),
+            "at": np.where(visible, now, memory["at"]),
+            **{k: np.where(visible, v, memory[k]) for k, v in values.items()},
+        }
+        known = memory["known"].astype(f32)
+        offset = (memory["xy"] - own) * known[:, None] * f32(self.relative or 1.0)
+        age = (f32(self.t) - memory["at"]) * known / f32(self.scenario.horizon)
+        return memory, [known, offset[:, 0], offset[:, 1], age]
+
+    def _cover(self, obs: np.ndarray) -> np.ndarray:
+        """`AgentInputs._cover` for this UAV."""
+        own = obs[self.layout["own_xy"]]
+        offset = self.cells - own
+        sq = (offset * offset).sum(-1)
+        near = sq <= self.near_sq
+        self.covered = near if self.covered is None else self.covered | near
+        left = ~self.covered
+        to = offset[np.where(self.covered, np.inf, sq).argmin()]
+        to = to * np.float32(left.any()) * np.float32(self.relative or 1.0)
+        return np.concatenate([[np.float32(left.sum()) / np.float32(len(left))], to]).astype(
+            np.float32
+        )
+
+
+class CheckpointAgent:
+    """One agent of a checkpoint: its inputs, its network's hidden state, greedy on the
+    available actions (eq. (27))."""
+
+    def __init__(self, inputs: OnboardInputs, net: NumpyAgent | NumpyEnsemble) -> None:
+        self.inputs, self.net = inputs, net
+        self.reset()
+
+    def reset(self) -> None:
+        self.inputs.reset()
+        self.hidden = self.net.initial_state()
+
+    def act(self, obs: np.ndarray, avail: np.ndarray, own: np.ndarray | None) -> int:
+        q, self.hidden = self.net.step(self.inputs.observe(obs, own), self.hidden)
+        action = int(np.where(avail, q, -np.inf).argmax())
+        self.inputs.played(action)
+        return action
+
+
+class CheckpointPolicy:
+    """A checkpoint of `marl.train`, `marl.ensemble` or `marl.distill` through the
+    interface; it observes with the sensing range it was trained with."""
+
+    def __init__(self, policy: Policy, path: str | None = None) -> None:
+        self.policy, self.path = policy, path
+        self.scheme = policy.config.run.scheme
+        self.sense_range = policy.trained_on.sense_range
+        self.inputs = policy.team.inputs
+        members, reads = members_of(policy.team)
+        self.nets = {
+            k: NumpyAgent(members[0][k])
+            if len(members) == 1
+            else NumpyEnsemble([m[k] for m in members], [r[k] for r in reads])
+            for k in policy.team.kinds
+        }
+
+    def agent(self, kind: str, index: int) -> CheckpointAgent:
+        sc = self.policy.trained_on
+        moves = 5 if sc.hover_action else 4
+        inputs = OnboardInputs(kind, index, sc, self.inputs, moves)
+        return CheckpointAgent(inputs, self.nets[kind])
+
+
+def distributed_policy(target: str, scenario: Scenario, name: str | None = None):
+    """The policy `target` names, for `scenario`: `rule` (the local rule), a checkpoint `.pt`
+    (checked to fit the scenario) or `MODULE:FACTORY` (a factory `make(scenario)`); a problem
+    is one PolicyError naming it."""
+    name = name or target
+    if target == RULE:
+        return make_policy(name, LocalRulePolicy, scenario)
+    if target.endswith(".pt"):
+        if not Path(target).is_file():
+            raise PolicyError(f"policy {name}: no checkpoint {target}")
+        try:
+            policy = load_policy(target)
+            check_compatible(policy, scenario)
+        except ValueError as exc:
+            raise PolicyError(f"policy {name}: {exc}") from None
+        return CheckpointPolicy(policy, target)
+    try:
+        factory = load_factory(target)
+    except PolicyError as exc:
+        raise PolicyError(f"policy {name}: {exc}") from None
+    return make_policy(name, factory, scenario)
+
+
+def policy_specs(specs: list[str] | None) -> list[tuple[str, str]]:
+    """`--policy [NAME=]TARGET` options as (name, target) pairs; a name defaults to the
+    target's stem (`examples/greedy.py:make` -> greedy) and names must differ."""
+    out: dict[str, str] = {}
+    for spec in specs or []:
+        name, sep, target = spec.partition("=")
+        if not sep:
+            target, name = spec, default_name(spec)
+        if not name or not target:
+            raise PolicyError(f"--policy {spec!r}: expected [NAME=]TARGET")
+        if name in out:
+            raise PolicyError(f"--policy {spec!r}: a row named {name!r} is already given")
+        out[name] = target
+    return list(out.items())
+
+
+def default_name(target: str) -> str:
+    """A row's name from its target: `rule`, a checkpoint's stem, a factory's module (its
+    file's stem, or the last part of its dotted name)."""
+    if target == RULE or target.endswith(".pt"):
+        return Path(target).stem
+    module = target.rpartition(":")[0]
+    return Path(module).stem if module.endswith(".py") else module.rpartition(".")[-1]
+
+
+def play(policy, scenario: Scenario, seeds, name: str = "policy"):
+    """`policy` (of `distributed_policy`) on the layouts of `seeds`: each (scenario, plan,
+    metrics). A checkpoint is played by its batched torch team and the rule by its batched
+    form, which take exactly the decisions of their agents here (tests/test_interface.py)
+    in a fraction of the time; any other policy agent by agent (`policies.play`)."""
+    from marl.execution import local_rule_plans, rollout_plans
+    from policies.play import play_policy
+
+    if isinstance(policy, CheckpointPolicy):
+        return rollout_plans(policy.policy, scenario, seeds)
+    if type(policy) is LocalRulePolicy:
+        return local_rule_plans(scenario, seeds, policy.sense_range, policy.scheme)
+    return play_policy(policy, scenario, seeds, name)
+
+
+def chosen_policies(args, scenario: Scenario) -> list[tuple[str, object]]:
+    """The (name, policy) pairs of `cli.add_policy_and_layouts`' options, every one loaded and
+    checked before anything is played."""
+    if args.checkpoint:
+        specs = [(default_name(args.checkpoint), args.checkpoint)]
+    elif args.local_rule:
+        specs = [("local_rule", RULE)]
+    else:
+        specs = policy_specs(args.policy)
+    return [(name, distributed_policy(target, scenario, name)) for name, target in specs]
