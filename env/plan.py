@@ -159,38 +159,44 @@ def _header_shapes(path: Path) -> dict[str, tuple[tuple[int, ...], np.dtype]]:
 
 
 def _check_headers(path: Path, headers: dict, scenario: Scenario | None) -> None:
-    """Refuse arrays larger than the plan of `scenario` (or than the largest scenario allowed)
-    before any data is read: a 1 KB file can claim a shape of many GiB."""
+    """Refuse, before any data is read, arrays of another shape than the plan of `scenario`
+    has, larger or smaller (without a scenario, arrays larger than the largest scenario's): a
+    1 KB file can claim a shape of many GiB."""
     if scenario is not None:
         t, u, m = scenario.horizon, scenario.num_uavs, scenario.num_users
     else:
         t, u, m = (int(LIMITS[key][1]) for key in ("horizon", "num_uavs", "num_users"))
-    largest = {
-        "uav_start": u * 2,
-        "user_xy": m * 2,
-        "uav_xy": t * u * 2,
-        "association": t * m,
-        "power": t * m,
-        "spectrum": 1,
+    wanted = {
+        "uav_start": (u, 2),
+        "user_xy": (m, 2),
+        "uav_xy": (t, u, 2),
+        "association": (t, m),
+        "power": (t, m),
+        "spectrum": (),
     }
     for name, (shape, dtype) in headers.items():
         if dtype.hasobject:
             raise PlanError(f"{path}: {name} holds Python objects; a plan holds numbers only")
+        want = wanted.get(name)
+        if scenario is not None and want is not None and tuple(shape) != want:
+            raise PlanError(
+                f"{path}: {name} claims shape {list(shape)}, but a plan of this scenario has "
+                f"{list(want)} (T = {t}, U = {u}, M = {m}); refused before reading it"
+            )
         size = int(np.prod(shape, dtype=object)) if shape else 1
-        limit = largest.get(name, 0)
+        limit = int(np.prod(want)) if want is not None else 0
         if size > limit:
-            against = "the scenario's" if scenario is not None else "the largest allowed"
             raise PlanError(
                 f"{path}: {name} claims shape {list(shape)} ({size:,} values), more than "
-                f"{against} plan holds ({limit:,}); refused before reading it"
+                f"the largest allowed plan holds ({limit:,}); refused before reading it"
             )
 
 
 def load_plan(path: str | Path, scenario: Scenario | None = None) -> Plan:
     """Read a plan .npz; a missing, unreadable, oversized or malformed file raises PlanError.
 
-    Each array's header is checked against the plan of `scenario` (without one, against the
-    largest scenario allowed) before its data is read."""
+    Each array's header is checked against the plan of `scenario` (its shape exactly; without
+    a scenario, against the largest scenario allowed) before its data is read."""
     path = Path(path)
     try:
         headers = _header_shapes(path)

@@ -7,6 +7,8 @@ from __future__ import annotations
 import csv
 import dataclasses
 import json
+import math
+import resource
 import statistics
 import time
 from collections.abc import Callable, Sequence
@@ -15,9 +17,11 @@ from pathlib import Path
 from env import Metrics, Plan, Scenario, evaluate_plan
 from env.scenario import to_dict
 from experiments import figures
-from marl.execution import check_compatible, load_policy, local_rule_plans, rollout_plans
-from marl.latency import decision_latency
+from marl.execution import check_compatible, load_policy
+from marl.onboard import CheckpointPolicy, play
 from marl.policy import members_of
+from policies.local_rule import LocalRulePolicy
+from policies.play import decision_latency
 from policies.reference import hover_at_centres_plan, hover_at_start_plan
 from solvers.bcd import solve_scenario
 from solvers.bound import upper_bound_gbit
@@ -43,9 +47,13 @@ class Comparison:
     plans: dict[str, dict[int, Plan]]  # method -> seed -> plan
     metrics: dict[str, dict[int, Metrics]]
     solver_wall_s: dict[int, float]
-    latency: dict[str, dict[str, float]]  # MARL method -> latency figures (us)
-    training: dict[str, dict] = dataclasses.field(default_factory=dict)  # MARL method -> budget
+    latency: dict[str, dict[str, float]]  # distributed method -> latency figures (us)
+    training: dict[str, dict] = dataclasses.field(default_factory=dict)  # checkpoint -> budget
     summary: dict[str, dict] = dataclasses.field(default_factory=dict)
+    solver_cpu_s: dict[int, float] = dataclasses.field(default_factory=dict)
+    """per seed, the CPU seconds of the solve: this process and its worker processes"""
+    solver_processes: int = 1
+    """processes the solver keeps busy at once (`SolverSettings.processes`)"""
 
 
 def _stats(values: list[float]) -> dict[str, float]:
@@ -72,27 +80,48 @@ def shipped_checkpoints(main: str | Path, scenario: Scenario) -> dict[str, Path]
     return found
 
 
+def processes(n: int) -> str:
+    return f"{n} process" + ("es" if n > 1 else "")
+
+
+def _cpu_seconds() -> float:
+    """CPU seconds of this process and of its children that have ended (a solve's workers)."""
+    own, children = (
+        resource.getrusage(resource.RUSAGE_SELF),
+        resource.getrusage(resource.RUSAGE_CHILDREN),
+    )
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+
+
 def run_comparison(
     scenario: Scenario,
     seeds: Sequence[int],
     checkpoints: dict[str, str | Path],
     solver_settings: SolverSettings | None = None,
     progress: Callable[[str], None] = lambda line: None,
+    policies: dict[str, object] | None = None,
+    plans: dict[str, dict[int, Plan]] | None = None,
 ) -> Comparison:
-    """Every method on every seed's layout, all scored by the same evaluator."""
+    """Every method on every seed's layout, all scored by the same evaluator: the solver, the
+    reference plans, the local rule, the `checkpoints`, a user's distributed `policies`
+    (`policies.interface`) and a user's own `plans` (name -> seed -> plan)."""
     seeds = list(seeds)
-    plans: dict[str, dict[int, Plan]] = {}
+    settings = solver_settings or SolverSettings()
+    played: dict[str, dict[int, Plan]] = {}
     metrics: dict[str, dict[int, Metrics]] = {}
     solver_wall: dict[int, float] = {}
+    solver_cpu: dict[int, float] = {}
     bounds: dict[int, float] = {}
 
     def record(method: str, seed: int, plan: Plan, m: Metrics) -> None:
-        plans.setdefault(method, {})[seed] = plan
+        played.setdefault(method, {})[seed] = plan
         metrics.setdefault(method, {})[seed] = m
 
     for seed in seeds:
         sc = scenario.replace(seed=seed)
-        result = solve_scenario(sc, solver_settings or SolverSettings())
+        cpu = _cpu_seconds()
+        result = solve_scenario(sc, settings)
+        solver_cpu[seed] = _cpu_seconds() - cpu
         solver_wall[seed] = result.wall_s
         bounds[seed] = upper_bound_gbit(sc)
         record(SOLVER, seed, result.plan, result.metrics)
@@ -102,26 +131,26 @@ def run_comparison(
         ):
             plan = make(sc)
             record(name, seed, plan, evaluate_plan(sc, plan))
+        for name, per_seed in (plans or {}).items():
+            record(name, seed, per_seed[seed], evaluate_plan(sc, per_seed[seed]))
         progress(
             f"seed {seed}: BCD/SCA {result.metrics.fairness_weighted_gbit:.1f} Gbit in "
-            f"{result.wall_s:.2f} s (bound {bounds[seed]:.1f})"
+            f"{result.wall_s:.2f} s on {processes(settings.processes)}, {solver_cpu[seed]:.1f} "
+            f"CPU s (bound {bounds[seed]:.1f})"
         )
     # The local rule under the scenario's sensing and seeing every entity (observation only:
     # physics and scoring stay the scenario's): its price of partial observation.
     # 1.5 x the side sees the whole square (the diagonal is 1.41 x) and, for the paper, is
     # scenarios/paper_full_sensing.yaml's 3000 m.
     full_sight = max(scenario.sense_range, 1.5 * scenario.area)
-    for name, sensing in ((RULE, None), (RULE_FULL, full_sight)):
-        for sc, plan, m in local_rule_plans(scenario, seeds, sensing):
-            record(name, sc.seed, plan, m)
-    latency: dict[str, dict[str, float]] = {}
+    distributed = {
+        RULE: LocalRulePolicy(scenario),
+        RULE_FULL: LocalRulePolicy(scenario, "tapc", full_sight),
+    }
     training: dict[str, dict] = {}
     for name, path in checkpoints.items():
-        start = time.perf_counter()
         policy = load_policy(path)
-        for sc, plan, m in rollout_plans(policy, scenario, seeds):
-            record(name, sc.seed, plan, m)
-        latency[name] = decision_latency(policy, scenario)
+        distributed[name] = CheckpointPolicy(policy, str(path))
         training[name] = {
             "algo": policy.config.run.algo,
             "scheme": policy.config.run.scheme,
@@ -131,6 +160,14 @@ def run_comparison(
             "episodes": int(policy.counters.get("episodes", 0)),
             "minutes": policy.counters.get("wall_s", 0.0) / 60,
         }
+    distributed.update(policies or {})
+    latency: dict[str, dict[str, float]] = {}
+    for name, policy in distributed.items():
+        start = time.perf_counter()
+        for sc, plan, m in play(policy, scenario, seeds, name):
+            record(name, sc.seed, plan, m)
+        # One way for every distributed method: each agent's act, batch 1, one CPU thread.
+        latency[name] = decision_latency(policy, scenario, name=name)
         mean = statistics.mean(metrics[name][s].fairness_weighted_gbit for s in seeds)
         elapsed = time.perf_counter() - start
         progress(f"{name}: {mean:.1f} Gbit mean over {len(seeds)} seeds ({elapsed:.1f} s)")
@@ -153,36 +190,42 @@ def run_comparison(
                     "collisions": m.collisions,
                 }
             )
-    comparison = Comparison(scenario, seeds, rows, plans, metrics, solver_wall, latency, training)
+    comparison = Comparison(
+        scenario,
+        seeds,
+        rows,
+        played,
+        metrics,
+        solver_wall,
+        latency,
+        training,
+        solver_cpu_s=solver_cpu,
+        solver_processes=settings.processes,
+    )
     comparison.summary = summarize(comparison)
     return comparison
 
 
 def summarize(c: Comparison) -> dict[str, dict]:
     out: dict[str, dict] = {}
-    solver_s = statistics.mean(c.solver_wall_s.values())
+    solver_cpu = statistics.mean(c.solver_cpu_s.values()) if c.solver_cpu_s else math.nan
     for method in c.metrics:
         rows = [r for r in c.rows if r["method"] == method]
         entry = {col: _stats([r[col] for r in rows]) for col in COLUMNS}
         entry["plans_with_violations"] = sum(r["violations"] > 0 for r in rows)
         if method == SOLVER:
             entry["solver_wall_s"] = _stats(list(c.solver_wall_s.values()))
+            entry["solver_cpu_s"] = _stats(list(c.solver_cpu_s.values()))
+            entry["solver_processes"] = c.solver_processes
         if method in c.latency:
             lat = c.latency[method]
             entry["agent_latency_us"] = lat["agent_us"]
             entry["slot_latency_us"] = lat["team_slot_us"]
-            entry["deployed_agent_latency_us"] = lat["numpy_agent_us"]
-            entry["deployed_slot_latency_us"] = lat["numpy_team_slot_us"]
-            entry["training"] = c.training.get(method, {})
-            # How many team decisions fit in the time of one solve (torch and deployed numpy
-            # executors), and how many whole episodes of decisions.
-            entry["solver_time_over_slot_decision"] = solver_s / (lat["team_slot_us"] * 1e-6)
-            entry["solver_time_over_deployed_slot_decision"] = solver_s / (
-                lat["numpy_team_slot_us"] * 1e-6
-            )
-            entry["solver_time_over_episode_decisions"] = solver_s / (
-                lat["team_slot_us"] * 1e-6 * c.scenario.horizon
-            )
+            if method in c.training:
+                entry["training"] = c.training[method]
+            # How many one-thread team slots of decisions the CPU time of one solve buys: like
+            # against like, whatever the number of processes the solver used.
+            entry["solver_cpu_over_slot_decision"] = solver_cpu / (lat["team_slot_us"] * 1e-6)
         out[method] = entry
     return out
 
@@ -191,46 +234,48 @@ def format_table(c: Comparison) -> str:
     width = max(32, *(len(m) for m in c.summary))
     head = (
         f"{'method':{width}s} {'Gamma_f Gbit':>16s} {'total Gbit':>11s} {'Jain':>6s} "
-        f"{'gap solver':>11s} {'gap bound':>10s} {'time per decision':>22s}"
+        f"{'gap solver':>11s} {'gap bound':>10s} {'time per decision':>24s}"
     )
     lines = [head, "-" * len(head)]
     for method, e in c.summary.items():
         g = e["fairness_weighted_gbit"]
         if method == SOLVER:
-            timing = f"{e['solver_wall_s']['mean']:.2f} s / episode"
+            timing = f"{e['solver_wall_s']['mean']:.2f} s x {e['solver_processes']} proc / episode"
         elif "slot_latency_us" in e:
-            timing = f"{e['deployed_slot_latency_us']:.0f}/{e['slot_latency_us']:.0f} us / slot"
+            timing = f"{e['slot_latency_us']:.0f} us / slot"
         else:
             timing = "-"
         lines.append(
             f"{method:{width}s} {g['mean']:8.1f} +- {g['std']:5.1f} "
             f"{e['total_gbit']['mean']:11.1f} "
             f"{e['final_jain']['mean']:6.3f} {100 * e['gap_to_solver']['mean']:10.1f}% "
-            f"{100 * e['gap_to_bound']['mean']:9.1f}% {timing:>22s}"
+            f"{100 * e['gap_to_bound']['mean']:9.1f}% {timing:>24s}"
         )
-    marl = [m for m in c.summary if "slot_latency_us" in c.summary[m]]
-    if marl:
-        lines.append("MARL time per slot: deployed numpy executor / torch, batch 1, one CPU thread")
-    for m in marl:
+    solver = c.summary[SOLVER]
+    lines.append(
+        f"one BCD/SCA solve: {solver['solver_wall_s']['mean']:.2f} s of wall on "
+        f"{processes(c.solver_processes)}, {solver['solver_cpu_s']['mean']:.1f} CPU s; a "
+        "distributed team decides a slot agent by agent on one CPU thread, batch 1 "
+        "(policies.play)"
+    )
+    for m in c.latency:
         e = c.summary[m]
-        tr = e["training"]
-        members = tr["members"]
-        kind, spent = f"{tr['algo']} {tr['scheme']}", f"{tr['minutes']:.0f} min"
-        teachers = tr["teacher_members"]
-        if members > 1:
-            kind, spent = f"{kind}, a seed ensemble of {members} trainings", f"{spent} in all"
-        elif teachers > 1:
-            kind = f"{kind}, one network distilled from a seed ensemble of {teachers} trainings"
-            spent = f"{spent} in all"
-        lines.append(
-            f"{m}: {kind}, trained {tr['episodes']:,} episodes in {spent}; "
-            f"one BCD/SCA solve takes as long as "
-            f"{e['solver_time_over_deployed_slot_decision']:,.0f} deployed team decisions "
-            f"({e['solver_time_over_slot_decision']:,.0f} with torch; "
-            f"{e['solver_time_over_episode_decisions']:,.0f} whole episodes with torch); "
-            f"one agent decides in {e['deployed_agent_latency_us']:.0f} us "
-            f"({e['agent_latency_us']:.0f} us with torch)"
+        line = (
+            f"{m}: one agent decides in {e['agent_latency_us']:.0f} us, a team slot in "
+            f"{e['slot_latency_us']:.0f} us; one solve's CPU time = "
+            f"{e['solver_cpu_over_slot_decision']:,.0f} team slots"
         )
+        tr = e.get("training")
+        if tr:
+            kind, spent = f"{tr['algo']} {tr['scheme']}", f"{tr['minutes']:.0f} min"
+            if tr["members"] > 1:
+                kind += f", a seed ensemble of {tr['members']} trainings"
+            elif tr["teacher_members"] > 1:
+                kind += f", one network distilled from a seed ensemble of {tr['teacher_members']}"
+            if tr["members"] > 1 or tr["teacher_members"] > 1:
+                spent += " in all"
+            line += f" ({kind}, trained {tr['episodes']:,} episodes in {spent})"
+        lines.append(line)
     return "\n".join(lines)
 
 
@@ -251,10 +296,10 @@ def write_outputs(c: Comparison, out: str | Path) -> dict[str, Path]:
                 "method",
                 *[f"{col}_{s}" for col in COLUMNS for s in ("mean", "std")],
                 "solver_wall_s_mean",
+                "solver_cpu_s_mean",
+                "solver_processes",
                 "agent_latency_us",
                 "slot_latency_us",
-                "deployed_agent_latency_us",
-                "deployed_slot_latency_us",
             ]
         )
         for method, e in c.summary.items():
@@ -263,19 +308,21 @@ def write_outputs(c: Comparison, out: str | Path) -> dict[str, Path]:
                     method,
                     *[e[col][s] for col in COLUMNS for s in ("mean", "std")],
                     e.get("solver_wall_s", {}).get("mean", ""),
+                    e.get("solver_cpu_s", {}).get("mean", ""),
+                    e.get("solver_processes", ""),
                     e.get("agent_latency_us", ""),
                     e.get("slot_latency_us", ""),
-                    e.get("deployed_agent_latency_us", ""),
-                    e.get("deployed_slot_latency_us", ""),
                 ]
             )
     files["summary_csv"] = out / "summary.csv"
     (out / "comparison.json").write_text(json.dumps(to_json(c), indent=2))
     files["json"] = out / "comparison.json"
-    # The figures show the solver, the main policy (the first MARL method) and the local rule
-    # on the first seed: the centralized plan, the learned one and the hand-written one.
+    # The figures show the solver, the main policy (the first checkpoint, else the first
+    # policy of one's own) and the local rule on the first seed: the centralized plan, the
+    # learned one and the hand-written one.
     seed = c.seeds[0]
-    shown_methods = [SOLVER, *list(c.latency)[:1], RULE]
+    own = [m for m in c.latency if m not in (RULE, RULE_FULL)]
+    shown_methods = [SOLVER, *own[:1], RULE]
     shown = {
         f"{figures.label(m)}: {c.metrics[m][seed].fairness_weighted_gbit:.0f} Gbit": c.plans[m][
             seed
@@ -290,9 +337,8 @@ def write_outputs(c: Comparison, out: str | Path) -> dict[str, Path]:
     )
     seeds = f"seeds {c.seeds[0]}-{c.seeds[-1]}" if len(c.seeds) > 1 else f"seed {seed}"
     files["gaps"] = figures.plot_gaps(c.summary, out / "gaps.png", seeds)
-    if c.latency:
-        solver_s = statistics.mean(c.solver_wall_s.values())
-        files["timing"] = figures.plot_timing(solver_s, c.latency, out / "timing.png")
+    solver_s = statistics.mean(c.solver_wall_s.values())
+    files["timing"] = figures.plot_timing(solver_s, c.latency, out / "timing.png")
     return files
 
 
@@ -303,5 +349,7 @@ def to_json(c: Comparison) -> dict:
         "summary": c.summary,
         "rows": c.rows,
         "solver_wall_s": c.solver_wall_s,
+        "solver_cpu_s": c.solver_cpu_s,
+        "solver_processes": c.solver_processes,
         "latency_us": c.latency,
     }

@@ -2,10 +2,12 @@
 layouts, which half of a learned team loses against the local rule, how evenly the GUs are
 served.
 
-    python -m experiments.diagnostics (--checkpoint C | --local-rule) [--against rule|C2]
+    python -m experiments.diagnostics (--checkpoint C | --local-rule | --policy TARGET)
+        [--against TARGET]
         [--rule-for uav|user] [--scenario S] [--episodes N] [--seed K] [--json]
 
-`--against` plays a second policy on the same layouts and reports the paired difference: its
+`--against` plays a second policy (`rule`, a checkpoint or MODULE:FACTORY, as `--policy`
+takes) on the same layouts and reports the paired difference: its
 mean over the layouts, its standard error and on how many layouts each is ahead (scores vary
 far more from layout to layout than between two policies, so only the paired difference tells
 them apart). `--rule-for` lets the local rule play one agent type of a learned team in its
@@ -115,9 +117,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     add_policy_and_layouts(parser)
     parser.add_argument(
         "--against",
-        metavar="rule|C2",
-        help="also play the local rule ('rule') or checkpoint C2 on the same layouts and report "
-        "the paired difference (this policy minus that one)",
+        metavar="TARGET",
+        help="also play this policy on the same layouts ('rule', a checkpoint .pt or "
+        "MODULE:FACTORY) and report the paired difference (this policy minus that one)",
     )
     parser.add_argument(
         "--rule-for",
@@ -126,46 +128,36 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     args = parser.parse_args(argv)
     seeds = layout_seeds(args)
-    if args.rule_for and args.local_rule:
+    if args.rule_for and not args.checkpoint:
         raise ValueError("--rule-for: needs --checkpoint (the rule plays the other half)")
+    if args.policy and len(args.policy) > 1:
+        raise ValueError("--policy: one policy here; --against names the second")
     if args.against and args.episodes < 2:
         raise ValueError(f"--episodes: --against needs at least 2 layouts, got {args.episodes}")
     from env import load_scenario
-    from marl.execution import (
-        load_policy,
-        local_rule_plans,
-        play_layouts,
-        policy_env,
-        rollout_plans,
-        summarize,
-    )
+    from marl.execution import play_layouts, policy_env, summarize
+    from marl.onboard import chosen_policies, distributed_policy, play
+    from policies.interface import PolicyError
 
     scenario = load_scenario(args.scenario)
-    # Loaded first, so that a bad checkpoint is refused before anything is played.
-    policy = None if args.local_rule else load_policy(args.checkpoint)
+    # Loaded first, so that a bad policy is refused before anything is played.
+    ((name, policy),) = chosen_policies(args, scenario)
     other = None
-    if args.against not in (None, "rule"):
+    if args.against:
         try:
-            other = load_policy(args.against)
-        except ValueError as error:
+            other = distributed_policy(args.against, scenario, args.against)
+        except PolicyError as error:
             raise ValueError(f"--against: {error}") from None
-    if policy is None:
-        results = local_rule_plans(scenario, seeds)
-    else:
-        env = policy_env(policy, scenario, len(seeds))
-        team = (
-            policy.team if args.rule_for is None else SwappedTeam(env, policy.team, args.rule_for)
-        )
+    if args.rule_for:
+        env = policy_env(policy.policy, scenario, len(seeds))
+        team = SwappedTeam(env, policy.policy.team, args.rule_for)
         results = play_layouts(env, team, scenario, seeds)
-    name = "the local rule" if policy is None else args.checkpoint
+    else:
+        results = play(policy, scenario, seeds, name)
     report = {"policy": name, "rule_for": args.rule_for, "seeds": [seeds[0], seeds[-1]]}
     report.update(summarize(results), **service(results))
     if args.against:
-        theirs = (
-            local_rule_plans(scenario, seeds)
-            if other is None
-            else rollout_plans(other, scenario, seeds)
-        )
+        theirs = play(other, scenario, seeds, args.against)
         report["against"] = {"policy": args.against, **paired_difference(results, theirs)}
     if args.json:
         print(json.dumps(report))
@@ -177,9 +169,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     if args.against:
         pair = report["against"]
+        them = "the local rule" if args.against == "rule" else args.against
         print(
-            f"paired with {'the local rule' if other is None else args.against} on the same "
-            f"layouts ({pair['gbit_mean']:.2f} Gbit): {pair['difference_gbit_mean']:+.2f} Gbit "
+            f"paired with {them} on the same layouts ({pair['gbit_mean']:.2f} Gbit): "
+            f"{pair['difference_gbit_mean']:+.2f} Gbit "
             f"(se {pair['difference_gbit_se']:.2f}), ahead on {pair['ahead']} and behind on "
             f"{pair['behind']} of {report['episodes']}"
         )

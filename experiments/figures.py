@@ -137,16 +137,13 @@ def plot_gaps(summary: dict[str, dict], path: str | Path, seeds: str = "") -> Pa
 
 
 def plot_timing(solver_s: float, latency: dict[str, dict[str, float]], path: str | Path) -> Path:
-    """Per MARL policy, one agent's decision and a whole team's slot (numpy executor on board,
-    and torch), against one BCD/SCA solve (a vertical line), on a log axis."""
+    """Per distributed policy, one agent's decision and a whole team's slot (each agent's
+    `act` on board, `policies.play`), against one BCD/SCA solve's wall time (a vertical line),
+    on a log axis."""
     names = list(latency)
     y = np.arange(len(names))
     fig, ax = plt.subplots(figsize=(8, 0.5 * len(names) + 2.4))
-    kinds = (
-        ("numpy_agent_us", "one agent (numpy, on board)", "o"),
-        ("numpy_team_slot_us", "team slot (numpy)", "s"),
-        ("team_slot_us", "team slot (torch)", "D"),
-    )
+    kinds = (("agent_us", "one agent", "o"), ("team_slot_us", "team slot", "s"))
     for key, text, marker in kinds:
         ax.scatter([latency[n][key] for n in names], y, marker=marker, label=text, zorder=3)
     solver_us = solver_s * 1e6

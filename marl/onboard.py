@@ -187,8 +187,6 @@ def distributed_policy(target: str, scenario: Scenario, name: str | None = None)
     if target == RULE:
         return make_policy(name, LocalRulePolicy, scenario)
     if target.endswith(".pt"):
-        if not Path(target).is_file():
-            raise PolicyError(f"policy {name}: no checkpoint {target}")
         try:
             policy = load_policy(target)
             check_compatible(policy, scenario)

@@ -41,6 +41,12 @@ class SolverSettings:
     workers: int = 2
     """processes refining the starts at once (1 = in this process)"""
 
+    @property
+    def processes(self) -> int:
+        """Processes a solve keeps busy at once: the restarts after the first are refined in a
+        pool of `workers` when there are at least two of them."""
+        return self.workers if self.restarts >= 2 else 1
+
     def __post_init__(self) -> None:
         if self.association not in ASSOCIATIONS:
             raise ValueError(

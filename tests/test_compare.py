@@ -13,6 +13,7 @@ import nbformat
 import pytest
 from nbclient import NotebookClient
 
+from env import evaluate_plan, load_plan
 from experiments.comparison import (
     COLUMNS,
     RULE,
@@ -22,6 +23,7 @@ from experiments.comparison import (
     write_outputs,
 )
 from marl.trainer import Trainer
+from policies.reference import hover_at_start_plan
 
 from .conftest import ROOT, run_module, small_config
 
@@ -37,7 +39,14 @@ def tiny_checkpoint(tmp_path_factory):
     return shipped / "hc_qmix_tapc_tiny.pt"
 
 
-def test_compare_cli_on_tiny_with_two_seeds(tiny_checkpoint, tmp_path):
+def test_compare_cli_on_tiny_with_two_seeds(tiny_checkpoint, tiny, tmp_path):
+    # The README's example rows: a user's distributed policy and a user's own optimizer's plans.
+    mine = tmp_path / "mine"
+    optimizer = [sys.executable, "examples/my_optimizer.py", "--scenario", "scenarios/tiny.yaml"]
+    written = subprocess.run(
+        [*optimizer, "--seeds", "0-1", "--out", str(mine)], cwd=ROOT, capture_output=True
+    )
+    assert written.returncode == 0, written.stderr
     out = tmp_path / "cmp"
     proc = run_module(
         "experiments.compare",
@@ -47,6 +56,12 @@ def test_compare_cli_on_tiny_with_two_seeds(tiny_checkpoint, tmp_path):
         "0-1",
         "--checkpoint",
         str(tiny_checkpoint),
+        "--policy",
+        "greedy=examples/greedy.py:make",
+        "--plans",
+        f"mine={mine}",
+        "--solver-restarts",
+        "0",
         "--out",
         str(out),
         "--json",
@@ -55,6 +70,7 @@ def test_compare_cli_on_tiny_with_two_seeds(tiny_checkpoint, tmp_path):
     report = json.loads(proc.stdout)
     summary = report["summary"]
     methods = {SOLVER, RULE, RULE_FULL, "hc_qmix_tapc_tiny", "hover_centres", "hover_start"}
+    methods |= {"greedy", "mine"}
     assert set(summary) == methods
     for method in methods:
         for col in COLUMNS:
@@ -62,11 +78,21 @@ def test_compare_cli_on_tiny_with_two_seeds(tiny_checkpoint, tmp_path):
     assert summary[SOLVER]["gap_to_solver"]["mean"] == 0.0
     assert summary[SOLVER]["gap_to_solver"]["max"] == 0.0
     assert summary[SOLVER]["solver_wall_s"]["mean"] > 0
-    assert summary["hc_qmix_tapc_tiny"]["slot_latency_us"] > 0
+    assert summary[SOLVER]["solver_cpu_s"]["mean"] > 0
+    assert summary[SOLVER]["solver_processes"] == 1  # no restarts: no worker pool
+    for distributed in ("hc_qmix_tapc_tiny", RULE, RULE_FULL, "greedy"):
+        entry = summary[distributed]
+        assert 0 < entry["agent_latency_us"] <= entry["slot_latency_us"]
+        assert entry["solver_cpu_over_slot_decision"] > 0
+    assert "agent_latency_us" not in summary["mine"]  # a centralized plan has no decisions
+    own = [r for r in report["rows"] if r["method"] == "mine"]
+    for row in own:
+        plan = load_plan(mine / f"plan_seed{row['seed']}.npz")
+        expected = evaluate_plan(tiny.replace(seed=row["seed"]), plan).fairness_weighted_gbit
+        assert row["fairness_weighted_gbit"] == expected
     assert (
         summary[RULE]["plans_with_violations"] == summary[RULE_FULL]["plans_with_violations"] == 0
     )
-    assert summary["hc_qmix_tapc_tiny"]["solver_time_over_slot_decision"] > 0
     training = summary["hc_qmix_tapc_tiny"]["training"]
     assert (training["algo"], training["scheme"], training["episodes"]) == ("hc_qmix", "tapc", 8)
     assert training["members"] == 1
@@ -183,6 +209,39 @@ def test_a_policy_of_another_scenario_says_what_to_do_and_no_marl_runs_without_o
     assert set(json.loads(proc.stdout)["summary"]) == {
         SOLVER, RULE, RULE_FULL, "hover_centres", "hover_start"
     }  # fmt: skip
+
+
+def test_bad_policies_and_plans_are_one_line_before_anything_is_solved(tiny, tmp_path):
+    def write_plans(scenario, seeds, folder):
+        for seed in seeds:
+            sc = scenario.replace(seed=seed)
+            hover_at_start_plan(sc).save(folder / f"plan_seed{seed}.npz")
+
+    plans = tmp_path / "plans"
+    write_plans(tiny, [0], plans)
+    paper = tmp_path / "paper"
+    write_plans(tiny.replace(num_uavs=3), [0, 1], paper)
+    bad = tmp_path / "bad.py"
+    bad.write_text("def make(scenario):\n    return object()\n")
+    out = tmp_path / "out"
+    args = ["--scenario", "scenarios/tiny.yaml", "--seeds", "0-1", "--no-marl", "--out", out]
+    for extra, message in (
+        (("--plans", f"mine={plans}"), "no plan_seed<K>.npz for seeds [1]"),
+        (("--plans", f"mine={paper}"), "uav_start claims shape [3, 2]"),
+        (("--plans", f"bcd_sca={paper}"), "the row name 'bcd_sca' is taken"),
+        (("--plans", str(plans)), "expected NAME=DIR"),
+        (("--policy", f"{bad}:make"), "policy bad: object lacks scheme and agent"),
+        (("--policy", "examples/greedy.py:nope"), "has no callable 'nope'"),
+        (("--policy", "no.such.module:make"), "no module 'no'"),
+        (
+            ("--policy", "greedy=examples/greedy.py:make", "--policy", "greedy=rule"),
+            "already given",
+        ),
+    ):
+        proc = run_module("experiments.compare", *args, *extra)
+        assert proc.returncode == 2, (extra, proc.stderr)
+        assert message in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+        assert not out.exists()
 
 
 def test_any_plan_file_is_drawn(tmp_path):

@@ -88,7 +88,7 @@ def test_against_pairs_two_policies_layout_by_layout(runs):
     assert "paired with the local rule on the same layouts" in text.stdout
     assert not np.allclose(alone["a"], alone["rule"])  # the pairs differ, so the test can fail
     for extra, message in (
-        (("--against", "missing.pt"), "--against: checkpoint 'missing.pt' does not exist"),
+        (("--against", "missing.pt"), "--against: policy missing.pt: checkpoint 'missing.pt' does"),
         (("--against", "rule", "--episodes", 1), "--against needs at least 2 layouts, got 1"),
     ):
         proc = run_module("experiments.diagnostics", "--checkpoint", runs["a"], *tiny[:2], *extra)

@@ -151,7 +151,7 @@ def test_the_command_writes_the_best_validated_student_that_marl_evaluate_plays(
     student = load_policy(out)
     assert isinstance(student.team, Team) and student.distillation["teacher"] == str(ensemble)
     report = evaluate_on_tiny(out)
-    assert report["episodes"] == 2 and report["latency"]["numpy_team_slot_us"] > 0
+    assert report["episodes"] == 2 and report["latency"]["team_slot_us"] > 0
 
 
 @pytest.mark.parametrize(

@@ -91,7 +91,7 @@ def test_members_with_other_extra_inputs_each_decide_on_their_own(runs, tiny, tm
         q_np, _ = deployed.step(x[0, 0].numpy(), deployed.initial_state())
         assert q_np == pytest.approx(mean[0].numpy(), abs=1e-5)
     report = evaluate_on_tiny(tmp_path / "ac.pt")
-    assert report["episodes"] == 2 and report["latency"]["numpy_team_slot_us"] > 0
+    assert report["episodes"] == 2 and report["latency"]["team_slot_us"] > 0
 
 
 def test_the_command_writes_an_ensemble_that_marl_evaluate_plays(runs, tmp_path):
@@ -107,7 +107,7 @@ def test_the_command_writes_an_ensemble_that_marl_evaluate_plays(runs, tmp_path)
     assert [r["episodes"] for r in log] == [r["episodes"] for rows in members for r in rows]
     assert len(load_policy(out).team.members) == 2
     report = evaluate_on_tiny(out)
-    assert report["episodes"] == 2 and report["latency"]["numpy_team_slot_us"] > 0
+    assert report["episodes"] == 2 and report["latency"]["team_slot_us"] > 0
 
 
 @pytest.mark.parametrize(

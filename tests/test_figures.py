@@ -39,7 +39,7 @@ def test_gaps_and_timing_use_readable_names_and_a_log_time_axis(drawn, tmp_path)
     methods = ["bcd_sca", "local_rule", "hc_qmix_tapc_paper_fc", "hc_qmix_fdma_tac_paper"]
     summary = {m: {"gap_to_solver": gap, "gap_to_bound": gap} for m in methods}
     figures.plot_gaps(summary, tmp_path / "g.png", "seeds 0-9")
-    latency = {"numpy_agent_us": 14.0, "numpy_team_slot_us": 130.0, "team_slot_us": 600.0}
+    latency = {"agent_us": 14.0, "team_slot_us": 130.0}
     figures.plot_timing(0.9, {m: latency for m in methods[2:]}, tmp_path / "t.png")
     gaps, timing = (fig.axes[0] for fig in drawn)
     assert "seeds 0-9" in gaps.get_title()

@@ -158,5 +158,10 @@ def test_cli_exit_status_says_whether_the_plan_is_feasible(tmp_path, tiny):
     plan.save(tmp_path / "p.npz")
     proc = run_cli("--plan", str(tmp_path / "p.npz"))
     assert proc.returncode == 2 and "--scenario" in proc.stderr
+    # Another scenario's plan, smaller or larger, is refused before its data is read.
     proc = run_cli("--scenario", "scenarios/paper.yaml", "--plan", str(tmp_path / "p.npz"))
-    assert proc.returncode == 1 and "the plan has num_uavs = 2, the scenario 4" in proc.stdout
+    assert proc.returncode == 2 and proc.stdout == ""
+    assert "uav_start claims shape [2, 2], but a plan of this scenario has [4, 2]" in proc.stderr
+    hover_plan(tiny.replace(horizon=30)).save(tmp_path / "long.npz")
+    proc = run_cli("--scenario", "scenarios/tiny.yaml", "--plan", str(tmp_path / "long.npz"))
+    assert proc.returncode == 2 and "uav_xy claims shape [30, 2, 2]" in proc.stderr

@@ -1,0 +1,250 @@
+"""The distributed-policy interface: the rule and every kind of checkpoint play through it
+exactly as their batched forms do, on-board inputs equal the batched ones, every episode gets
+agents of its own, and a policy that breaks the interface is one error that names it."""
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from env import UplinkEnv
+from marl.execution import load_policy, local_rule_plans, rollout_plans
+from marl.inputs import AgentInputs
+from marl.onboard import (
+    CheckpointPolicy,
+    OnboardInputs,
+    default_name,
+    distributed_policy,
+    policy_specs,
+)
+from policies.interface import PolicyError, load_factory
+from policies.local_rule import LocalRulePolicy
+from policies.play import decision_latency, play_policy
+
+from .conftest import FULL_INPUTS, ROOT, run_module
+
+SHIPPED = ROOT / "checkpoints"
+
+
+def differing(played, reference) -> list[tuple[int, str]]:
+    """The (episode, array) pairs in which two plays' plans differ."""
+    return [
+        (episode, name)
+        for episode, ((_, mine, _), (_, theirs, _)) in enumerate(
+            zip(played, reference, strict=True)
+        )
+        for name, array in mine.arrays().items()
+        if not np.array_equal(array, theirs.arrays()[name])
+    ]
+
+
+@pytest.mark.parametrize("sense_range", [None, 3000.0])
+def test_the_rule_through_the_interface_plays_the_batched_rules_plans(paper, sense_range):
+    seeds = [0, 1]
+    played = play_policy(LocalRulePolicy(paper, sense_range=sense_range), paper, seeds)
+    assert differing(played, local_rule_plans(paper, seeds, sense_range)) == []
+    assert differing(played, local_rule_plans(paper, [1, 2], sense_range)) != []  # can fail
+
+
+@pytest.mark.parametrize(
+    "name",
+    [
+        "hc_qmix_tapc_paper",  # the entity agent, every input
+        "hc_qmix_tapc_paper_ensemble",  # six members on their stacked numpy path
+        "hc_qmix_tapc_paper_distilled",
+        "hc_qmix_tc_paper",  # no GU agents
+        "hc_qmix_tapc_paper_full_sensing_fc",  # the paper's FC agent, observing at 3000 m
+    ],
+)
+def test_checkpoints_through_the_interface_play_the_batched_teams_plans(paper, name):
+    policy = load_policy(SHIPPED / f"{name}.pt")
+    seeds = [0, 1]
+    played = play_policy(CheckpointPolicy(policy), paper, seeds)
+    assert differing(played, rollout_plans(policy, paper, seeds)) == []
+
+
+@pytest.mark.parametrize("relative_scale", ["area", "sense"])
+def test_onboard_inputs_equal_the_batched_inputs_agent_by_agent(tiny, relative_scale):
+    config = dataclasses.replace(FULL_INPUTS, agent_id=True, relative_scale=relative_scale)
+    env = UplinkEnv(tiny, num_envs=2)
+    batched = AgentInputs(env, config)
+    counts = {"uav": env.num_uavs, "user": env.num_user_agents}
+    moves = env.layout.num_uav_actions
+    onboard = [
+        {k: [OnboardInputs(k, i, tiny, config, moves) for i in range(n)] for k, n in counts.items()}
+        for _ in range(2)
+    ]
+    generator = torch.Generator().manual_seed(0)
+    out = env.reset(seed=[0, 1])
+    for _ in range(tiny.horizon):
+        inputs, _ = batched.observe(out)
+        average = out.state[:, env.obs_layout.state["average"]]
+        own = torch.stack([average, (out.info["rates"] > 0).float()], -1).numpy()
+        for b, team in enumerate(onboard):
+            for kind, agents in team.items():
+                for i, agent in enumerate(agents):
+                    view = own[b, i] if kind == "user" else None
+                    obs = (out.uav_obs if kind == "uav" else out.user_obs)[b, i].numpy()
+                    assert np.array_equal(agent.observe(obs, view), inputs[kind][b, i].numpy())
+        uav = torch.randint(moves, (2, env.num_uavs), generator=generator)
+        user = torch.randint(env.layout.num_user_actions, (2, env.num_users), generator=generator)
+        batched.played(uav)
+        for b, team in enumerate(onboard):
+            for i, agent in enumerate(team["uav"]):
+                agent.played(int(uav[b, i]))
+        out = env.step(uav, user)
+
+
+class Counting:
+    """A policy whose agents count themselves and refuse to act before a reset."""
+
+    scheme = "tpc"
+
+    def __init__(self, scenario):
+        self.made = []
+
+    def agent(self, kind, index):
+        policy = self
+
+        class Agent:
+            def __init__(self):
+                self.acts, self.resets = 0, 0
+                policy.made.append(self)
+
+            def reset(self):
+                self.resets += 1
+
+            def act(self, obs, avail, own):
+                assert self.resets == 1 and obs.dtype == np.float32 and avail.dtype == bool
+                assert (own is None) == (kind == "uav") and (own is None or own.shape == (2,))
+                self.acts += 1
+                return np.int64(self.acts % len(avail))
+
+        return Agent()
+
+
+def test_every_episode_gets_agents_of_its_own(tiny):
+    policy = Counting(tiny)
+    results = play_policy(policy, tiny, [0, 1, 2])
+    assert len(results) == 3 and not any(m.violations for _, _, m in results)
+    agents = tiny.num_uavs + tiny.num_users
+    assert len(policy.made) == 3 * agents
+    assert all(a.acts == tiny.horizon and a.resets == 1 for a in policy.made)
+
+
+def test_decision_latency_times_every_kind_of_agent(tiny):
+    latency = decision_latency(LocalRulePolicy(tiny), tiny, episodes=1)
+    assert set(latency) == {"uav_agent_us", "user_agent_us", "agent_us", "team_slot_us"}
+    assert latency["agent_us"] == max(latency["uav_agent_us"], latency["user_agent_us"])
+    # A team slot is every agent's decision one after another: at least the slower agent's.
+    assert latency["team_slot_us"] >= latency["uav_agent_us"]
+
+
+def answering(action):
+    class Policy:
+        scheme = "tapc"
+
+        def agent(self, kind, index):
+            class Agent:
+                def reset(self):
+                    pass
+
+                def act(self, obs, avail, own):
+                    if isinstance(action, Exception):
+                        raise action
+                    return action
+
+            return Agent()
+
+    return Policy()
+
+
+@pytest.mark.parametrize(
+    "action, message",
+    [
+        (1.5, "returned 1.5 (float); expected an int"),
+        (np.array([1, 2]), "(ndarray); expected an int"),
+        (True, "(bool); expected an int"),
+        (99, "returned action 99; allowed: 0..3"),
+        (-1, "returned action -1; allowed: 0..3"),
+        (RuntimeError("lost"), "uav 0.act raised RuntimeError('lost') at slot 0"),
+    ],
+)
+def test_a_policy_that_breaks_the_interface_is_one_error_naming_it(tiny, action, message):
+    with pytest.raises(PolicyError, match="^policy mine: ") as error:
+        play_policy(answering(action), tiny, [0], name="mine")
+    assert message in str(error.value)
+
+
+def test_an_unavailable_action_is_refused():
+    from policies.play import _checked
+
+    with pytest.raises(PolicyError, match="returned action 2, which is not available"):
+        _checked("mine", "user", 1, 3, 2, np.array([True, True, False]))
+
+
+def test_targets_resolve_or_name_the_problem(tiny, tmp_path):
+    assert isinstance(distributed_policy("rule", tiny), LocalRulePolicy)
+    assert callable(load_factory("policies.local_rule:make"))
+    (tmp_path / "fails.py").write_text("raise ImportError('broken')\n")
+    (tmp_path / "mine.py").write_text(
+        "class P:\n    scheme = 'nope'\n    def agent(self, k, i): ...\n"
+        "def make(scenario):\n    return P()\ndef boom(scenario):\n    raise KeyError('x')\n"
+    )
+    for target, message in (
+        ("examples/nope.py:make", "no file examples/nope.py"),
+        ("no_such_module:make", "no module 'no_such_module'"),
+        (f"{tmp_path}/fails.py:make", "fails to import: ImportError('broken')"),
+        ("examples/greedy.py:nope", "has no callable 'nope'"),
+        ("examples/greedy.py", "expected MODULE:FACTORY"),
+        (f"{tmp_path}/mine.py:make", "scheme: unknown value 'nope'"),
+        (f"{tmp_path}/mine.py:boom", "its factory failed: KeyError('x')"),
+        (str(SHIPPED / "hc_qmix_tapc_paper.pt"), "num_uavs = 2 but the policy was trained"),
+        ("missing.pt", "checkpoint 'missing.pt' does not exist"),
+    ):
+        with pytest.raises(PolicyError, match="^policy x: ") as error:
+            distributed_policy(target, tiny, "x")
+        assert message in str(error.value), target
+
+
+def test_rows_are_named_by_the_user_or_after_the_target():
+    assert default_name("examples/greedy.py:make") == "greedy"
+    assert default_name("examples.greedy:make") == "greedy"
+    assert default_name("checkpoints/hc_qmix_tapc_paper.pt") == "hc_qmix_tapc_paper"
+    assert policy_specs(["rule", "g=examples/greedy.py:make"]) == [
+        ("rule", "rule"),
+        ("g", "examples/greedy.py:make"),
+    ]
+    with pytest.raises(PolicyError, match="a row named 'rule' is already given"):
+        policy_specs(["rule", "rule=examples/greedy.py:make"])
+
+
+def test_evaluate_plays_a_users_policy_and_refuses_a_bad_one_writing_nothing(tmp_path):
+    tiny = ("--scenario", "scenarios/tiny.yaml", "--episodes", 2)
+    plans = tmp_path / "plans"
+    proc = run_module(
+        "marl.evaluate", "--policy", "examples/greedy.py:make", "--policy", "rule", *tiny,
+        "--save-plans", plans, "--json",
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    greedy, rule = (json.loads(line) for line in proc.stdout.splitlines())
+    assert (greedy["policy"], rule["policy"]) == ("greedy", "rule")
+    assert greedy["latency"]["agent_us"] > 0 and rule["latency"]["team_slot_us"] > 0
+    assert greedy["per_episode_gbit"] != rule["per_episode_gbit"]
+    assert sorted(p.name for p in (plans / "greedy").iterdir()) == [
+        "plan_seed1000.npz",
+        "plan_seed1001.npz",
+    ]
+    bad = tmp_path / "bad.py"
+    bad.write_text(
+        "class A:\n    def reset(self): pass\n    def act(self, obs, avail, own): return 7.0\n"
+        "class P:\n    scheme = 'tapc'\n    def agent(self, kind, index): return A()\n"
+        "def make(scenario): return P()\n"
+    )
+    out = tmp_path / "none"
+    proc = run_module("marl.evaluate", "--policy", f"{bad}:make", *tiny, "--save-plans", out)
+    assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1
+    assert "policy bad: uav 0 at slot 0 returned 7.0 (float); expected an int" in proc.stderr
+    assert not out.exists()
