@@ -3,7 +3,10 @@
 Prints one JSON object; every figure includes observations and state. Two loops are measured
 in the same run: `per_episode_loop` steps one episode at a time through the same physics
 functions (the env at B = 1), and `pure_python_loop` writes the same physics per slot and
-agent with lists and `math` (checked to give the env's Gamma_f on the same actions).
+agent with lists and `math` (checked to give the env's Gamma_f on the same actions). The
+adapters for outside trainers are measured too, with random actions: the PettingZoo adapter
+(one episode at a time) and the TorchRL env at B = 64 and 512 (when the `torchrl` extra is
+installed).
 
     python benchmarks/env_throughput.py [--scenario scenarios/paper.yaml] [--compile]
 """
@@ -117,6 +120,31 @@ def batched_slots_per_second(s: Scenario, num_envs: int, compile: bool, repeats:
     return num_envs * s.horizon / best
 
 
+def adapters_slots_per_second(s: Scenario, episodes: int = 2) -> dict[str, float]:
+    """Slots per second through the outside trainers' adapters, random actions included."""
+    from env.pettingzoo_env import parallel_env
+
+    zoo = parallel_env(s, "tapc")
+    spaces = {a: zoo.action_space(a) for a in zoo.possible_agents}
+    start = time.perf_counter()
+    for e in range(episodes):
+        zoo.reset(seed=e)
+        while zoo.agents:
+            zoo.step({a: spaces[a].sample() for a in zoo.agents})
+    out = {"pettingzoo_one_episode": episodes * s.horizon / (time.perf_counter() - start)}
+    try:
+        from env.torchrl_env import UplinkTorchRLEnv
+    except ImportError:
+        return out
+    for b in (64, 512):
+        env = UplinkTorchRLEnv(s, num_envs=b)
+        env.rollout(2, break_when_any_done=False)  # warm-up
+        start = time.perf_counter()
+        env.rollout(s.horizon, break_when_any_done=False)
+        out[f"torchrl_B={b}"] = b * s.horizon / (time.perf_counter() - start)
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenario", default="scenarios/paper.yaml")
@@ -177,6 +205,11 @@ def main() -> None:
             }
             for b, rate in figures.items()
         }
+    adapters = adapters_slots_per_second(s)
+    zoo = adapters["pettingzoo_one_episode"]
+    result["adapters"] = {
+        k: {"slots_per_s": round(v), "x_pettingzoo": round(v / zoo, 1)} for k, v in adapters.items()
+    }
     print(json.dumps(result, indent=2))
 
 

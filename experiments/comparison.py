@@ -271,7 +271,8 @@ def format_table(c: Comparison) -> str:
             if tr["members"] > 1:
                 kind += f", a seed ensemble of {tr['members']} trainings"
             elif tr["teacher_members"] > 1:
-                kind += f", one network distilled from a seed ensemble of {tr['teacher_members']}"
+                teachers = tr["teacher_members"]
+                kind += f", one network distilled from an ensemble of {teachers} trainings"
             if tr["members"] > 1 or tr["teacher_members"] > 1:
                 spent += " in all"
             line += f" ({kind}, trained {tr['episodes']:,} episodes in {spent})"

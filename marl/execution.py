@@ -1,6 +1,6 @@
 """Distributed execution of a trained policy (or the local rule) on evaluation layouts, every
 episode recorded as a plan and scored by `env.evaluate_plan`. `python -m marl.evaluate` is its
-command line; `marl.latency` times the decisions.
+command line; `policies.play` times the decisions of any distributed policy.
 """
 
 from __future__ import annotations

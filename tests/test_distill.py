@@ -212,7 +212,7 @@ def test_the_comparison_says_what_each_policy_is(runs, ensemble, tiny, tmp_path)
     lines = format_table(comparison).splitlines()
     line = {m: next(x for x in lines if x.startswith(f"{m}: ")) for m in ("ens", "dist", "one")}
     assert "a seed ensemble of 2 trainings" in line["ens"]
-    assert "one network distilled from a seed ensemble of 2 trainings" in line["dist"]
+    assert "one network distilled from an ensemble of 2 trainings" in line["dist"]
     assert "ensemble" not in line["one"]
     assert label(out.stem) == "HC-QMIX TAPC, distilled"
 
