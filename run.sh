@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Entry points that work on a fresh machine: the first call creates .venv and installs
-# the project with its dev, cluster and torchrl extras. Usage: ./run.sh main | test | setup | <python args...>
+# the project with its dev, cluster, torchrl and benchmarl extras. Usage: ./run.sh main | test | setup | <python args...>
 set -euo pipefail
 cd "$(dirname "$0")"
 VENV=${VENV:-.venv}
@@ -22,9 +22,9 @@ setup() {
     "$VENV/bin/pip" install --quiet "$TORCH_SPEC"
     # The extras (TorchRL among them) are installed with torch held where TORCH_SPEC put it.
     echo "$TORCH_SPEC" > "$VENV/torch-constraint.txt"
-    "$VENV/bin/pip" install --quiet -c "$VENV/torch-constraint.txt" -e ".[dev,cluster,torchrl]"
+    "$VENV/bin/pip" install --quiet -c "$VENV/torch-constraint.txt" -e ".[dev,cluster,torchrl,benchmarl]"
     "$VENV/bin/python" -c "import cli, env, policies, marl, solvers, experiments, cvxpy, torch, ray"
-    "$VENV/bin/python" -c "import torchrl, env.torchrl_env"
+    "$VENV/bin/python" -c "import torchrl, benchmarl, env.torchrl_env"
     echo "$wanted" > "$STAMP"
   fi
 }

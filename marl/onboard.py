@@ -3,7 +3,8 @@ distilled network) as agents of the distributed-policy interface (`policies.inte
 numpy without torch: each agent builds its own input from its own observations
 (`OnboardInputs`, the per-agent twin of `marl.inputs.AgentInputs`) and runs its network with
 the executor of `marl.deploy`. They take exactly the decisions of the batched torch team
-(tests/test_interface.py).
+(tests/test_interface.py). `MlpPolicy` plays an exported MLP policy (what
+`experiments.benchmarl` writes for a BenchMARL training) the same way.
 
 `distributed_policy(target, scenario)` resolves what `--policy` and `--against` name: `rule`,
 a checkpoint `.pt`, or a user's `MODULE:FACTORY`.
@@ -19,11 +20,12 @@ from env import ObsLayout, Scenario
 from env.observations import RELATIVE_SEGMENTS
 from marl.config import InputConfig
 from marl.deploy import NumpyAgent, NumpyEnsemble
-from marl.execution import Policy, check_compatible, load_policy
+from marl.execution import Policy, check_compatible, load_policy, local_rule_plans, rollout_plans
 from marl.inputs import COVER_CELLS
 from marl.policy import members_of
 from policies.interface import PolicyError, load_factory, make_policy
 from policies.local_rule import LocalRulePolicy
+from policies.play import play_policy
 
 RULE = "rule"
 
@@ -179,6 +181,99 @@ class CheckpointPolicy:
         return CheckpointAgent(inputs, self.nets[kind])
 
 
+# The format of an exported MLP policy (`experiments.benchmarl` writes one).
+MLP_FORMAT = "uav-uplink/mlp-policy/1"
+ACTIVATIONS = {
+    "tanh": np.tanh,
+    "relu": lambda x: np.maximum(x, 0.0),
+    "elu": lambda x: np.where(x > 0, x, np.expm1(np.minimum(x, 0.0))),
+}
+
+
+def save_mlp_policy(
+    path, scenario: Scenario, scheme: str, groups: dict, activation: str, training: dict
+) -> None:
+    """Write an MLP policy: per agent group ("uav", "user") its layers [(W [out, in], b)],
+    one network for the group (`shared`) or a leading agent axis, then greedy on the output."""
+    import torch
+
+    from env.scenario import to_dict
+
+    if activation not in ACTIVATIONS:
+        raise ValueError(f"activation {activation!r}: allowed {', '.join(ACTIVATIONS)}")
+    tensors = {
+        g: {
+            "layers": [(torch.as_tensor(w), torch.as_tensor(b)) for w, b in v["layers"]],
+            "shared": v["shared"],
+        }
+        for g, v in groups.items()
+    }
+    payload = {
+        "format": MLP_FORMAT,
+        "scheme": scheme,
+        "scenario": to_dict(scenario),
+        "activation": activation,
+        "groups": tensors,
+        "training": training,
+    }
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(path).with_name(f".{Path(path).name}.tmp")
+    torch.save(payload, tmp)
+    tmp.replace(path)
+
+
+def read_mlp_policy(path) -> dict | None:
+    """The payload of an exported MLP policy at `path`, or None for anything else (a
+    checkpoint of `marl.train` is read by `marl.checkpoint`, which names what is wrong)."""
+    import torch
+
+    try:
+        data = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception:
+        return None
+    return data if isinstance(data, dict) and data.get("format") == MLP_FORMAT else None
+
+
+class _MlpAgent:
+    def __init__(self, layers, activation) -> None:
+        self.layers = [
+            (np.asarray(w, np.float32).T.copy(), np.asarray(b, np.float32)) for w, b in layers
+        ]
+        self.activation = activation
+
+    def reset(self) -> None:
+        pass
+
+    def act(self, obs: np.ndarray, avail: np.ndarray, own) -> int:
+        x = obs
+        for k, (w, b) in enumerate(self.layers):
+            x = x @ w + b
+            if k < len(self.layers) - 1:
+                x = self.activation(x)
+        return int(np.where(avail, x, -np.inf).argmax())
+
+
+class MlpPolicy:
+    """An exported MLP policy (`save_mlp_policy`): each agent greedy on its network's output
+    for its own observation; it observes with the sensing range it was trained with."""
+
+    def __init__(self, payload: dict, path: str | None = None) -> None:
+        from env.scenario import from_dict
+
+        self.path, self.scheme = path, payload["scheme"]
+        self.trained_on = from_dict(payload["scenario"])
+        self.sense_range = self.trained_on.sense_range
+        self.groups, self.training = payload["groups"], payload.get("training", {})
+        self.activation = ACTIVATIONS[payload["activation"]]
+
+    def agent(self, kind: str, index: int) -> _MlpAgent:
+        group = self.groups[kind]
+        layers = group["layers"]
+        if not group["shared"]:
+            layers = [(w[index], b[index]) for w, b in layers]
+        return _MlpAgent(layers, self.activation)
+
+
 def distributed_policy(target: str, scenario: Scenario, name: str | None = None):
     """The policy `target` names, for `scenario`: `rule` (the local rule), a checkpoint `.pt`
     (checked to fit the scenario) or `MODULE:FACTORY` (a factory `make(scenario)`); a problem
@@ -188,11 +283,12 @@ def distributed_policy(target: str, scenario: Scenario, name: str | None = None)
         return make_policy(name, LocalRulePolicy, scenario)
     if target.endswith(".pt"):
         try:
-            policy = load_policy(target)
+            exported = read_mlp_policy(target)
+            policy = MlpPolicy(exported, target) if exported else load_policy(target)
             check_compatible(policy, scenario)
         except ValueError as exc:
             raise PolicyError(f"policy {name}: {exc}") from None
-        return CheckpointPolicy(policy, target)
+        return policy if exported else CheckpointPolicy(policy, target)
     try:
         factory = load_factory(target)
     except PolicyError as exc:
@@ -230,9 +326,6 @@ def play(policy, scenario: Scenario, seeds, name: str = "policy"):
     metrics). A checkpoint is played by its batched torch team and the rule by its batched
     form, which take exactly the decisions of their agents here (tests/test_interface.py)
     in a fraction of the time; any other policy agent by agent (`policies.play`)."""
-    from marl.execution import local_rule_plans, rollout_plans
-    from policies.play import play_policy
-
     if isinstance(policy, CheckpointPolicy):
         return rollout_plans(policy.policy, scenario, seeds)
     if type(policy) is LocalRulePolicy:

@@ -1,0 +1,193 @@
+"""BenchMARL's algorithms on the paper's system: train one, export its policy, score it.
+
+    python -m experiments.benchmarl --algorithm mappo|ippo|qmix|vdn|iql [--scenario S]
+        [--scheme tapc] [--minutes M | --frames N] [--seed K] [--out DIR]
+
+BenchMARL (the `benchmarl` extra) trains on `env.torchrl_env.UplinkTorchRLEnv` (train layouts)
+through `UplinkTask`, with its published defaults (its YAML configs: MLP agents of 256 x 256
+cells, its learning rates and batch sizes) and the team reward: BenchMARL gives every agent
+the shared reward, and its reward-sum transform reads the env's one `reward`. BenchMARL's QMIX
+mixes within each agent group (UAVs, GUs), not over every agent as HC-QMIX does. The trained
+agents' networks are exported to `DIR/policy.pt` (`marl.onboard.MlpPolicy`, numpy, no torch
+needed on board), which every command plays like any policy:
+
+    python -m marl.evaluate --policy mappo=DIR/policy.pt --episodes 100 --seed 1000
+    ./run.sh main --policy mappo=DIR/policy.pt
+
+BenchMARL's own logs (CSV) go to `DIR/benchmarl/`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+from cli import ArgumentParser, add_fields, run_cli
+
+ALGORITHMS = ("mappo", "ippo", "qmix", "vdn", "iql")
+
+
+@dataclasses.dataclass(frozen=True)
+class BenchmarlRun:
+    """One BenchMARL training on the paper's system."""
+
+    algorithm: str
+    """BenchMARL's algorithm: mappo, ippo (on-policy), qmix, vdn, iql (off-policy)"""
+    scenario: str = "scenarios/paper.yaml"
+    """scenario YAML"""
+    scheme: str = "tapc"
+    """communication scheme (docs/model.md, "Schemes")"""
+    seed: int = 0
+    """BenchMARL's seed, and the first training layout"""
+    minutes: float | None = None
+    """stop after this many minutes of wall time (after the batch then collected)"""
+    frames: int | None = None
+    """stop after this many agent-team slots (BenchMARL's max_n_frames); default 3,000,000"""
+    out: str = "runs/benchmarl"
+    """folder for policy.pt and BenchMARL's logs"""
+    envs: int | None = None
+    """episodes collected at once (default: as many as BenchMARL's frames per batch hold)"""
+    eval_every_frames: int | None = None
+    """BenchMARL's evaluation interval in slots (default: its own)"""
+    threads: int = 1
+    """torch CPU threads (1, as marl.train's recipes, so that runs side by side do not contend)"""
+
+    def __post_init__(self) -> None:
+        if self.algorithm not in ALGORITHMS:
+            raise ValueError(
+                f"--algorithm: unknown value {self.algorithm!r}; allowed: {', '.join(ALGORITHMS)}"
+            )
+        if self.minutes is not None and not self.minutes > 0:
+            raise ValueError(f"--minutes: must be > 0, got {self.minutes}")
+        for name in ("frames", "envs", "eval_every_frames", "threads"):
+            value = getattr(self, name)
+            if value is not None and value < 1:
+                raise ValueError(f"--{name.replace('_', '-')}: must be >= 1, got {value}")
+
+
+def train(run: BenchmarlRun, log=print):
+    """Train `run.algorithm` with BenchMARL's defaults and export its policy to
+    `out/policy.pt`; (that path, BenchMARL's experiment)."""
+    import benchmarl
+    import torch
+    from benchmarl import algorithms
+    from benchmarl.experiment import Experiment, ExperimentConfig
+    from benchmarl.models.mlp import MlpConfig
+
+    from env import load_scenario
+    from experiments.benchmarl_task import Deadline, TimeUp, UplinkTask
+
+    scenario = load_scenario(run.scenario)  # checked before BenchMARL builds anything
+    torch.set_num_threads(run.threads)
+    out = Path(run.out)
+    (out / "benchmarl").mkdir(parents=True, exist_ok=True)
+    algorithm = {
+        "mappo": algorithms.MappoConfig,
+        "ippo": algorithms.IppoConfig,
+        "qmix": algorithms.QmixConfig,
+        "vdn": algorithms.VdnConfig,
+        "iql": algorithms.IqlConfig,
+    }[run.algorithm].get_from_yaml()
+    config = ExperimentConfig.get_from_yaml()
+    config.loggers, config.create_json, config.render = ["csv"], False, False
+    config.save_folder = str((out / "benchmarl").resolve())
+    config.checkpoint_at_end = False
+    config.max_n_frames = run.frames or (10**12 if run.minutes else config.max_n_frames)
+    # Batches of whole episodes, as close to BenchMARL's frames per batch as whole episodes
+    # come: every collection then ends at a slot T.
+    horizon = scenario.horizon
+    for kind in ("on_policy", "off_policy"):
+        frames = getattr(config, f"{kind}_collected_frames_per_batch")
+        envs = run.envs or max(1, frames // horizon)
+        setattr(config, f"{kind}_n_envs_per_worker", envs)
+        setattr(config, f"{kind}_collected_frames_per_batch", envs * horizon)
+    per_batch = config.collected_frames_per_batch(algorithm.on_policy())
+    config.on_policy_minibatch_size = min(config.on_policy_minibatch_size, per_batch)
+    every = run.eval_every_frames or config.evaluation_interval
+    config.evaluation_interval = max(per_batch, every // per_batch * per_batch)
+    if run.frames is not None:
+        config.max_n_frames = max(per_batch, run.frames // per_batch * per_batch)
+
+    start = time.perf_counter()
+    deadline = Deadline(None if run.minutes is None else start + 60 * run.minutes)
+    experiment = Experiment(
+        task=UplinkTask(Path(run.scenario).stem, {"scenario": run.scenario, "scheme": run.scheme}),
+        algorithm_config=algorithm,
+        model_config=MlpConfig.get_from_yaml(),
+        critic_model_config=MlpConfig.get_from_yaml(),
+        seed=run.seed,
+        config=config,
+        callbacks=[deadline],
+    )
+    try:
+        experiment.run()
+    except TimeUp:
+        log(f"{run.minutes:g} minutes spent; the policy of the last update is exported")
+    wall = time.perf_counter() - start
+    training = {
+        "library": f"benchmarl {benchmarl.__version__}",
+        "algorithm": run.algorithm,
+        "model": "mlp",
+        "seed": run.seed,
+        "threads": run.threads,
+        "frames": int(experiment.total_frames),
+        "wall_s": wall,
+        "command": "python -m experiments.benchmarl " + " ".join(sys.argv[1:]),
+    }
+    path = out / "policy.pt"
+    export_mlp_policy(experiment, scenario, run.scheme, training, path)
+    log(f"{run.algorithm}: {experiment.total_frames:,} slots in {wall / 60:.1f} min -> {path}")
+    return path, experiment
+
+
+def export_mlp_policy(experiment, scenario, scheme: str, training: dict, path: Path) -> None:
+    """Each group's trained MLP (BenchMARL's `Mlp` agents: one network shared in the group, or
+    one per agent) as `marl.onboard.MlpPolicy`'s numpy layers, greedy on its outputs (logits
+    or Q-values)."""
+    from benchmarl.models.mlp import Mlp
+
+    from marl.onboard import save_mlp_policy
+
+    activation = experiment.model_config.activation_class.__name__.lower()
+    groups = {}
+    for group in experiment.group_map:
+        actor = experiment.algorithm.get_policy_for_loss(group)
+        (model,) = [m for m in actor.modules() if isinstance(m, Mlp)]
+        params = model.mlp.params.detach().cpu()
+        names = sorted({key[0] for key in params.keys(True, True)}, key=int)
+        layers = [(params[n, "weight"].numpy(), params[n, "bias"].numpy()) for n in names]
+        groups[group] = {"layers": layers, "shared": bool(model.mlp.share_params)}
+    save_mlp_policy(path, scenario, scheme, groups, activation, training)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = ArgumentParser(
+        prog="python -m experiments.benchmarl", description=__doc__.split("\n\n")[0]
+    )
+    add_fields(
+        parser,
+        BenchmarlRun,
+        types={"minutes": float, "frames": int, "envs": int, "eval_every_frames": int},
+        choices={"algorithm": ALGORITHMS},
+    )
+    parser.add_argument("--json", action="store_true", help="print one JSON object at the end")
+    args = parser.parse_args(argv)
+    run = BenchmarlRun(**{f.name: getattr(args, f.name) for f in dataclasses.fields(BenchmarlRun)})
+    try:
+        import benchmarl  # noqa: F401
+    except ImportError:
+        raise ValueError(
+            "BenchMARL is not installed: pip install -e '.[benchmarl]' (./run.sh setup does)"
+        ) from None
+    path, _ = train(run, log=lambda line: print(line, file=sys.stderr, flush=True))
+    if args.json:
+        print(json.dumps({"policy": str(path)}))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(run_cli(main))
