@@ -21,9 +21,10 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 NOTEBOOKS = ("gap_and_latency", "paper_figures")
-# A duration as the notebooks print one: "17.32 s", "(1.4 s)", "1.0 ms", "375 us"; and the
-# padding of a table's column, whose width follows the durations in it.
-DURATION = re.compile(r"\d+(?:\.\d+)?\s*(?:s|ms|us)\b")
+# A duration as the notebooks print one: "17.32 s", "(1.4 s)", "1.0 ms", "375 us", "40.2 CPU
+# s", and what is counted in one ("= 14,004 team slots"); and the padding of a table's column,
+# whose width follows the durations in it.
+DURATION = re.compile(r"\d[\d,]*(?:\.\d+)?\s*(?:CPU s|s|ms|us|team slots)\b")
 PADDING = re.compile(r"[ \t]+")
 
 

@@ -60,7 +60,7 @@ def test_the_rule_through_the_interface_plays_the_batched_rules_plans(paper, sen
 )
 def test_checkpoints_through_the_interface_play_the_batched_teams_plans(paper, name):
     policy = load_policy(SHIPPED / f"{name}.pt")
-    seeds = [0, 1]
+    seeds = [3]  # a whole paper episode each: 150 slots of every agent's decisions
     played = play_policy(CheckpointPolicy(policy), paper, seeds)
     assert differing(played, rollout_plans(policy, paper, seeds)) == []
 

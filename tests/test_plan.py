@@ -165,3 +165,34 @@ def test_cli_exit_status_says_whether_the_plan_is_feasible(tmp_path, tiny):
     hover_plan(tiny.replace(horizon=30)).save(tmp_path / "long.npz")
     proc = run_cli("--scenario", "scenarios/tiny.yaml", "--plan", str(tmp_path / "long.npz"))
     assert proc.returncode == 2 and "uav_xy claims shape [30, 2, 2]" in proc.stderr
+
+
+def test_the_cli_scores_a_folder_of_plans_each_against_its_seeds_layout(tmp_path, tiny):
+    folder = tmp_path / "plans"
+    for seed in (0, 1):
+        hover_plan(tiny.replace(seed=seed)).save(folder / f"plan_seed{seed}.npz")
+    proc = run_cli("--scenario", "scenarios/tiny.yaml", "--plans", folder, "--json")
+    assert proc.returncode == 0, proc.stderr
+    rows = [json.loads(line) for line in proc.stdout.splitlines()]
+    assert [r["seed"] for r in rows] == [0, 1] and all(r["violations"] == [] for r in rows)
+    for row in rows:
+        expected = evaluate_plan(
+            tiny.replace(seed=row["seed"]), hover_plan(tiny.replace(seed=row["seed"]))
+        )
+        assert row["fairness_weighted_gbit"] == expected.fairness_weighted_gbit
+    text = run_cli("--scenario", "scenarios/tiny.yaml", "--plans", folder, "--seeds", "1")
+    assert text.returncode == 0 and text.stdout.startswith("seed 1: Gamma_f")
+    # A plan checked against another seed's layout breaks the layout constraint.
+    other = run_cli(
+        "--scenario", "scenarios/tiny.yaml", "--plan", folder / "plan_seed0.npz", "--seed", 1
+    )
+    assert other.returncode == 1 and "layout: uav_start differs" in other.stdout
+    for extra, message in (
+        (("--plans", folder, "--seeds", "0-2"), "no plan_seed<K>.npz for seeds [2]"),
+        (("--plans", tmp_path / "none"), "--plans: no folder"),
+        (("--plan", folder / "plan_seed0.npz", "--seeds", "0"), "--seeds: goes with --plans"),
+        (("--plans", folder, "--seed", "0"), "--seed: goes with --plan P"),
+    ):
+        proc = run_cli("--scenario", "scenarios/tiny.yaml", *extra)
+        assert proc.returncode == 2 and message in proc.stderr, (extra, proc.stderr)
+        assert len(proc.stderr.strip().splitlines()) == 1
