@@ -20,6 +20,7 @@ COMMANDS = [
     "experiments.compare",
     "experiments.curves",
     "experiments.diagnostics",
+    "experiments.benchmarl",
 ]
 
 PROBE = """

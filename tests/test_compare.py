@@ -24,6 +24,7 @@ from experiments.comparison import (
 )
 from marl.trainer import Trainer
 from policies.reference import hover_at_start_plan
+from solvers.settings import SolverSettings
 
 from .conftest import ROOT, run_module, small_config
 
@@ -112,7 +113,8 @@ def test_compare_cli_on_tiny_with_two_seeds(tiny_checkpoint, tiny, tmp_path):
 
 
 def test_every_plan_of_the_comparison_is_feasible(tiny_checkpoint, tiny, tmp_path):
-    comparison = run_comparison(tiny, [0, 1], {"marl": tiny_checkpoint})
+    quick = SolverSettings(restarts=0, refine_rounds=2)  # plumbing, not the solver's quality
+    comparison = run_comparison(tiny, [0, 1], {"marl": tiny_checkpoint}, quick)
     for method, per_seed in comparison.metrics.items():
         for seed, metrics in per_seed.items():
             if method == "marl":
@@ -200,6 +202,7 @@ def test_the_notebook_executor_answers_help_and_names_an_unknown_notebook():
 
 def test_a_policy_of_another_scenario_says_what_to_do_and_no_marl_runs_without_one(tmp_path):
     args = ["--scenario", "scenarios/tiny.yaml", "--seeds", "0", "--out", str(tmp_path)]
+    args += ["--solver-restarts", "0"]
     proc = run_module("experiments.compare", *args)  # the shipped policy is for the paper's
     assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1
     assert "num_uavs" in proc.stderr and "--checkpoint" in proc.stderr
@@ -247,7 +250,9 @@ def test_bad_policies_and_plans_are_one_line_before_anything_is_solved(tiny, tmp
 def test_any_plan_file_is_drawn(tmp_path):
     plan = tmp_path / "plan.npz"
     assert (
-        run_module("solvers.bcd_sca", "--scenario", "scenarios/tiny.yaml", "--out", plan).returncode
+        run_module(
+            "solvers.bcd_sca", "--scenario", "scenarios/tiny.yaml", "--restarts", 0, "--out", plan
+        ).returncode
         == 0
     )
     proc = run_module(

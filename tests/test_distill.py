@@ -196,6 +196,7 @@ def test_an_existing_out_is_refused_unless_overwritten(runs, ensemble, tmp_path)
 def test_the_comparison_says_what_each_policy_is(runs, ensemble, tiny, tmp_path):
     from experiments.comparison import format_table, run_comparison
     from experiments.figures import label
+    from solvers.settings import SolverSettings
 
     out = tmp_path / "hc_qmix_tapc_paper_distilled.pt"
     settings = dict(rounds=1, episodes=4, num_envs=4, updates=1, batch_episodes=4)
@@ -203,7 +204,8 @@ def test_the_comparison_says_what_each_policy_is(runs, ensemble, tiny, tmp_path)
         DistillConfig(str(ensemble), str(runs["b"]), str(out), validation_episodes=2, **settings),
         log=lambda _: None,
     )
-    comparison = run_comparison(tiny, [0], {"ens": ensemble, "dist": out, "one": runs["a"]})
+    quick = SolverSettings(restarts=0, refine_rounds=1)  # the table's words, not the solver
+    comparison = run_comparison(tiny, [0], {"ens": ensemble, "dist": out, "one": runs["a"]}, quick)
     training = {m: comparison.summary[m]["training"] for m in ("ens", "dist", "one")}
     assert [training[m]["members"] for m in ("ens", "dist", "one")] == [2, 1, 1]
     assert [training[m]["teacher_members"] for m in ("ens", "dist", "one")] == [0, 2, 0]
