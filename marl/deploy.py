@@ -3,8 +3,8 @@ without PyTorch.
 
 On board a UAV or a GU only eq. (27) runs: FC (or the entity encoder) -> GRU step -> FC ->
 argmax on the agent's own observation and hidden state. PyTorch's per-call overhead dominates
-at batch 1, so the latency the comparison reports is measured on both this executor and on
-torch; both compute the same Q-values (tested).
+at batch 1, so a deployed agent (`marl.onboard`, the latency every command reports) runs this
+executor; it computes torch's Q-values (tested).
 """
 
 from __future__ import annotations

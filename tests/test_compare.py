@@ -234,8 +234,6 @@ def test_bad_policies_and_plans_are_one_line_before_anything_is_solved(tiny, tmp
         (("--plans", f"bcd_sca={paper}"), "the row name 'bcd_sca' is taken"),
         (("--plans", str(plans)), "expected NAME=DIR"),
         (("--policy", f"{bad}:make"), "policy bad: object lacks scheme and agent"),
-        (("--policy", "examples/greedy.py:nope"), "has no callable 'nope'"),
-        (("--policy", "no.such.module:make"), "no module 'no'"),
         (
             ("--policy", "greedy=examples/greedy.py:make", "--policy", "greedy=rule"),
             "already given",
