@@ -2,8 +2,9 @@
 distilled network) as agents of the distributed-policy interface (`policies.interface`), in
 numpy without torch: each agent builds its own input from its own observations
 (`OnboardInputs`, the per-agent twin of `marl.inputs.AgentInputs`) and runs its network with
-the executor of `marl.deploy`. They take exactly the decisions of the batched torch team
-(tests/test_interface.py). `MlpPolicy` plays an exported MLP policy (what
+the executor of `marl.deploy`. They compute the batched torch team's Q-values to float32
+rounding and take its decisions (on paper seeds 0-9, the same plans for every shipped
+checkpoint; tests/test_interface.py). `MlpPolicy` plays an exported MLP policy (what
 `experiments.benchmarl` writes for a BenchMARL training) the same way.
 
 `distributed_policy(target, scenario)` resolves what `--policy` and `--against` name: `rule`,
@@ -150,9 +151,13 @@ class CheckpointAgent:
         self.inputs.reset()
         self.hidden = self.net.initial_state()
 
-    def act(self, obs: np.ndarray, avail: np.ndarray, own: np.ndarray | None) -> int:
+    def q_values(self, obs: np.ndarray, own: np.ndarray | None) -> np.ndarray:
+        """This slot's Q-values [A] (the agent's input and hidden state move on a slot)."""
         q, self.hidden = self.net.step(self.inputs.observe(obs, own), self.hidden)
-        action = int(np.where(avail, q, -np.inf).argmax())
+        return q
+
+    def act(self, obs: np.ndarray, avail: np.ndarray, own: np.ndarray | None) -> int:
+        action = int(np.where(avail, self.q_values(obs, own), -np.inf).argmax())
         self.inputs.played(action)
         return action
 
@@ -324,8 +329,8 @@ def default_name(target: str) -> str:
 def play(policy, scenario: Scenario, seeds, name: str = "policy"):
     """`policy` (of `distributed_policy`) on the layouts of `seeds`: each (scenario, plan,
     metrics). A checkpoint is played by its batched torch team and the rule by its batched
-    form, which take exactly the decisions of their agents here (tests/test_interface.py)
-    in a fraction of the time; any other policy agent by agent (`policies.play`)."""
+    form, which take the decisions of their agents here (tests/test_interface.py) in a
+    fraction of the time; any other policy agent by agent (`policies.play`)."""
     if isinstance(policy, CheckpointPolicy):
         return rollout_plans(policy.policy, scenario, seeds)
     if type(policy) is LocalRulePolicy:

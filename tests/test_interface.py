@@ -52,7 +52,6 @@ def test_the_rule_through_the_interface_plays_the_batched_rules_plans(paper, sen
     "name",
     [
         "hc_qmix_tapc_paper",  # the entity agent, every input
-        "hc_qmix_tapc_paper_ensemble",  # six members on their stacked numpy path
         "hc_qmix_tapc_paper_distilled",
         "hc_qmix_tc_paper",  # no GU agents
         "hc_qmix_tapc_paper_full_sensing_fc",  # the paper's FC agent, observing at 3000 m
@@ -63,6 +62,38 @@ def test_checkpoints_through_the_interface_play_the_batched_teams_plans(paper, n
     seeds = [3]  # a whole paper episode each: 150 slots of every agent's decisions
     played = play_policy(CheckpointPolicy(policy), paper, seeds)
     assert differing(played, rollout_plans(policy, paper, seeds)) == []
+
+
+def test_an_ensembles_agents_compute_the_torch_teams_q_values_slot_by_slot(paper):
+    # Six members' mean Q-values tie more often than one network's: a tie broken by float32
+    # rounding can differ even between two batch sizes of the torch team, so the agents are
+    # held to the team's Q-values, on the team's own inputs, along a whole episode.
+    policy = load_policy(SHIPPED / "hc_qmix_tapc_paper_ensemble.pt")
+    team, onboard = policy.team, CheckpointPolicy(policy)
+    env = UplinkEnv(paper, num_envs=1)
+    inputs = AgentInputs(env, team.inputs)
+    agents = {k: [onboard.agent(k, i) for i in range(n)] for k, n in (("uav", 4), ("user", 5))}
+    hidden = team.initial_state(1, {"uav": 4, "user": 5})
+    out, worst = env.reset(seed=[3]), 0.0
+    for _ in range(paper.horizon):
+        x, _ = inputs.observe(out)
+        own = torch.stack(
+            [out.state[:, env.obs_layout.state["average"]], (out.info["rates"] > 0).float()], -1
+        )
+        actions = {}
+        for kind, row in agents.items():
+            with torch.no_grad():
+                q, hidden[kind] = team.q_step(kind, x[kind][0], hidden[kind])
+            obs = (out.uav_obs if kind == "uav" else out.user_obs)[0].numpy()
+            for i, agent in enumerate(row):
+                mine = agent.q_values(obs[i], own[0, i].numpy() if kind == "user" else None)
+                worst = max(worst, float(np.abs(mine - q[i].numpy()).max()))
+            actions[kind] = q.argmax(-1)
+        for i, agent in enumerate(agents["uav"]):
+            agent.inputs.played(int(actions["uav"][i]))
+        inputs.played(actions["uav"].unsqueeze(0))
+        out = env.step(actions["uav"].unsqueeze(0), actions["user"].unsqueeze(0))
+    assert worst < 1e-4
 
 
 @pytest.mark.parametrize("relative_scale", ["area", "sense"])
