@@ -32,7 +32,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     # Imported after parsing: --help and argument errors answer without loading torch.
     from env import load_scenario
     from marl.execution import summarize
-    from marl.onboard import CheckpointPolicy, chosen_policies, play
+    from marl.onboard import CheckpointPolicy, algorithm_of, chosen_policies, play
     from policies.play import decision_latency
 
     scenario = load_scenario(args.scenario)
@@ -41,8 +41,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     for name, policy in chosen:
         results = play(policy, scenario, seeds, name)
         report = {"policy": name, **summarize(results), "scheme": policy.scheme}
+        report["algo"] = algorithm_of(policy)
         if isinstance(policy, CheckpointPolicy):
-            report.update(checkpoint=policy.path, algo=policy.policy.config.run.algo)
+            report["checkpoint"] = policy.path
         report["latency"] = decision_latency(policy, scenario, name=name)
         report["seeds"] = [seeds[0], seeds[-1]]
         reports.append(report)

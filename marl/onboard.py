@@ -338,6 +338,19 @@ def play(policy, scenario: Scenario, seeds, name: str = "policy"):
     return play_policy(policy, scenario, seeds, name)
 
 
+def algorithm_of(policy) -> str:
+    """What made `policy`: `local_rule`, a checkpoint's algorithm (hc_qmix, ...), an exported
+    library policy's (`benchmarl mappo`), or `own` for a user's policy."""
+    if isinstance(policy, LocalRulePolicy):
+        return "local_rule"
+    if isinstance(policy, CheckpointPolicy):
+        return policy.policy.config.run.algo
+    if isinstance(policy, MlpPolicy):
+        library = policy.training.get("library", "").split(" ")[0]
+        return f"{library} {policy.training.get('algorithm', '')}".strip()
+    return "own"
+
+
 def chosen_policies(args, scenario: Scenario) -> list[tuple[str, object]]:
     """The (name, policy) pairs of `cli.add_policy_and_layouts`' options, every one loaded and
     checked before anything is played."""

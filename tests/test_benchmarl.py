@@ -31,6 +31,7 @@ def test_a_mappo_smoke_run_exports_a_policy_that_marl_evaluate_plays(mappo):
     assert proc.returncode == 0, proc.stderr
     report = json.loads(proc.stdout)
     assert report["policy"] == "mappo" and report["episodes"] == 2
+    assert report["algo"] == "benchmarl mappo"
     assert report["latency"]["agent_us"] > 0 and report["plans_with_violations"] == 0
 
 

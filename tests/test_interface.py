@@ -262,6 +262,7 @@ def test_evaluate_plays_a_users_policy_and_refuses_a_bad_one_writing_nothing(tmp
     assert proc.returncode == 0, proc.stderr
     greedy, rule = (json.loads(line) for line in proc.stdout.splitlines())
     assert (greedy["policy"], rule["policy"]) == ("greedy", "rule")
+    assert (greedy["algo"], rule["algo"]) == ("own", "local_rule")
     assert greedy["latency"]["agent_us"] > 0 and rule["latency"]["team_slot_us"] > 0
     assert greedy["per_episode_gbit"] != rule["per_episode_gbit"]
     assert sorted(p.name for p in (plans / "greedy").iterdir()) == [
