@@ -136,7 +136,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         raise ValueError(f"--episodes: --against needs at least 2 layouts, got {args.episodes}")
     from env import load_scenario
     from marl.execution import play_layouts, policy_env, summarize
-    from marl.onboard import chosen_policies, distributed_policy, play
+    from marl.onboard import CheckpointPolicy, chosen_policies, distributed_policy, play
     from policies.interface import PolicyError
 
     scenario = load_scenario(args.scenario)
@@ -149,6 +149,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         except PolicyError as error:
             raise ValueError(f"--against: {error}") from None
     if args.rule_for:
+        if not isinstance(policy, CheckpointPolicy):
+            raise ValueError(f"--rule-for: needs a checkpoint of marl.train; {name} is not one")
         env = policy_env(policy.policy, scenario, len(seeds))
         team = SwappedTeam(env, policy.policy.team, args.rule_for)
         results = play_layouts(env, team, scenario, seeds)
