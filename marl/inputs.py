@@ -40,6 +40,13 @@ COVER_CELLS = 20
 OWN_SERVICE_SEGMENTS = ("own_average", "own_served")
 
 
+def cover_cells() -> np.ndarray:
+    """The coverage map's cell centres [C, 2] in area units (float64), row-major: the one grid
+    of the batched inputs and of an agent's own on board (`marl.onboard.OnboardInputs`)."""
+    centres = (np.arange(COVER_CELLS, dtype=np.float64) + 0.5) / COVER_CELLS
+    return np.stack(np.meshgrid(centres, centres, indexing="ij"), -1).reshape(-1, 2)
+
+
 def effective_inputs(config: TrainConfig) -> InputConfig:
     """The inputs a config's agents take (MADDPG's shared actors always take their id)."""
     return dataclasses.replace(config.inputs, agent_id=config.agent_ids)
@@ -98,8 +105,7 @@ class AgentInputs:
         self.user_dim = self.layouts["user"].dim
         self.state_dim = env.state_dim + int(inputs.time)
         self.relative = s.area / s.sense_range if inputs.relative_scale == "sense" else None
-        centres = (torch.arange(COVER_CELLS, dtype=torch.float64) + 0.5) / COVER_CELLS
-        self.cells = torch.cartesian_prod(centres, centres)  # [C, 2], area units
+        self.cells = torch.from_numpy(cover_cells())  # [C, 2], area units
         self.reset(env.num_envs)
 
     def reset(self, batch: int) -> None:

@@ -22,7 +22,7 @@ from env.observations import RELATIVE_SEGMENTS
 from marl.config import InputConfig
 from marl.deploy import NumpyAgent, NumpyEnsemble
 from marl.execution import Policy, check_compatible, load_policy, local_rule_plans, rollout_plans
-from marl.inputs import COVER_CELLS
+from marl.inputs import cover_cells
 from marl.policy import members_of
 from policies.interface import PolicyError, load_factory, make_policy
 from policies.local_rule import LocalRulePolicy
@@ -43,10 +43,7 @@ class OnboardInputs:
         self.rescaled = [self.layout[n] for n in RELATIVE_SEGMENTS[kind]]
         count = s.num_uavs if kind == "uav" else s.num_users
         self.agent_id = np.eye(count, dtype=np.float32)[index]
-        centres = ((np.arange(COVER_CELLS, dtype=np.float64) + 0.5) / COVER_CELLS).astype(
-            np.float32
-        )
-        self.cells = np.stack(np.meshgrid(centres, centres, indexing="ij"), -1).reshape(-1, 2)
+        self.cells = cover_cells().astype(np.float32)
         self.near_sq = np.float32((s.sense_range / s.area) ** 2)
         self.reset()
 
