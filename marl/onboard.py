@@ -33,24 +33,40 @@ RULE = "rule"
 
 class OnboardInputs:
     """One agent's input (`marl.inputs`, in its order) built from its own observations, slot
-    after slot: `observe(obs, own)` each slot, `played(move)` after a UAV's move."""
+    after slot: `observe(obs, own)` each slot, `played(move)` after a UAV's move. A UAV's
+    memory of the GUs and of the other UAVs is one table of last sights, updated in place."""
 
     def __init__(self, kind: str, index: int, scenario: Scenario, inputs: InputConfig, moves: int):
         self.kind, self.index, self.inputs, self.moves = kind, index, inputs, moves
-        self.scenario, s = scenario, scenario
-        self.layout = getattr(ObsLayout.of(s), kind)
-        self.relative = s.area / s.sense_range if inputs.relative_scale == "sense" else None
-        self.rescaled = [self.layout[n] for n in RELATIVE_SEGMENTS[kind]]
+        self.scenario, s, f32 = scenario, scenario, np.float32
+        self.layout = lay = getattr(ObsLayout.of(s), kind)
+        self.relative = f32(s.area / s.sense_range if inputs.relative_scale == "sense" else 1.0)
+        self.rescale = (
+            np.concatenate([np.arange(lay[n].start, lay[n].stop) for n in RELATIVE_SEGMENTS[kind]])
+            if inputs.relative_scale == "sense"
+            else None
+        )
         count = s.num_uavs if kind == "uav" else s.num_users
-        self.agent_id = np.eye(count, dtype=np.float32)[index]
-        self.cells = cover_cells().astype(np.float32)
-        self.near_sq = np.float32((s.sense_range / s.area) ** 2)
+        self.agent_id = np.eye(count, dtype=f32)[index]
+        self.horizon = f32(s.horizon)
+        # The entities a UAV remembers: the GUs (memory) and then the other UAVs (uav_memory).
+        self.remembers = [e for e, on in (("gu", inputs.memory), ("uav", inputs.uav_memory)) if on]
+        self.remembers = self.remembers if kind == "uav" else []
+        if self.remembers:
+            cols = lambda seg: np.concatenate(  # noqa: E731
+                [np.arange(lay[f"{e}_{seg}"].start, lay[f"{e}_{seg}"].stop) for e in self.remembers]
+            )
+            self.visible_at, self.dxy_at = cols("visible"), np.stack([cols("dx"), cols("dy")], -1)
+            self.gus = s.num_users if inputs.memory else 0
+        self.own_at = lay["own_xy"] if kind == "uav" else None
+        self.cells_x, self.cells_y = cover_cells().astype(f32).T.copy()
+        self.near_sq = f32((s.sense_range / s.area) ** 2)
         self.reset()
 
     def reset(self) -> None:
         self.t = 0
         self.last_move = -1
-        self.seen = self.met = self.covered = None
+        self.known = self.covered = None
 
     def played(self, move: int) -> None:
         self.last_move = move
@@ -59,81 +75,65 @@ class OnboardInputs:
         """This slot's input [D] from the agent's observation [obs] (and a GU's `own`)."""
         inputs, f32 = self.inputs, np.float32
         x = obs.astype(f32, copy=True)
-        if self.relative is not None:
-            for part in self.rescaled:
-                x[part] *= f32(self.relative)
+        if self.rescale is not None:
+            x[self.rescale] *= self.relative
         parts = [x]
         if inputs.agent_id:
             parts.append(self.agent_id)
         if inputs.time:
-            parts.append(np.array([f32(self.t) / f32(self.scenario.horizon)], f32))
+            parts.append(np.array([f32(self.t) / self.horizon], f32))
         if self.kind == "uav":
             if inputs.last_action:
                 one_hot = np.zeros(self.moves, f32)
                 if self.last_move >= 0:
                     one_hot[self.last_move] = 1.0
                 parts.append(one_hot)
-            if inputs.memory:
-                parts.append(self._remember(obs))
+            xy = obs[self.own_at]
+            gus, uavs = self._remember(obs, xy) if self.remembers else ([], [])
+            parts += gus
             if inputs.coverage:
-                parts.append(self._cover(obs))
-            if inputs.uav_memory:
-                parts.append(self._remember_uavs(obs))
+                parts.append(self._cover(xy))
+            parts += uavs
         elif inputs.own_service:
             parts.append(own.astype(f32))
         self.t += 1
         return np.concatenate(parts)
 
-    def _remember(self, obs: np.ndarray) -> np.ndarray:
-        """`AgentInputs._remember` for this UAV."""
-        average = obs[self.layout["gu_average"]]
-        self.seen, parts = self._last_sight(self.seen, obs, "gu", {"average": average})
-        then = self.seen["average"] * parts[0]
-        parts.append(then)
-        if self.inputs.forecast:
-            parts.append(then * self.seen["at"] / np.float32(max(self.t, 1)))
-        return np.concatenate(parts)
+    def _remember(self, obs: np.ndarray, own: np.ndarray) -> tuple[list, list]:
+        """`AgentInputs._remember` and `._remember_uavs` for this UAV: the last sight of
+        every remembered entity taken in, and (the GUs' parts, the other UAVs' parts)."""
+        f32, m = np.float32, self.gus
+        visible = obs[self.visible_at] > 0
+        xy = own + obs[self.dxy_at]
+        if self.known is None:
+            self.known, self.xy, self.at = visible.copy(), xy, np.zeros(len(visible), f32)
+            self.average = np.zeros(m, f32)
+        self.known |= visible
+        np.copyto(self.xy, xy, where=visible[:, None])
+        np.copyto(self.at, f32(self.t), where=visible)
+        known = self.known.astype(f32)
+        offset = (self.xy - own) * known[:, None] * self.relative
+        age = (f32(self.t) - self.at) * known / self.horizon
+        parts = [known, offset[:, 0], offset[:, 1], age]
+        gus, uavs = [p[:m] for p in parts], [p[m:] for p in parts]
+        if m:
+            np.copyto(self.average, obs[self.layout["gu_average"]], where=visible[:m])
+            then = self.average * gus[0]
+            gus.append(then)
+            if self.inputs.forecast:
+                gus.append(then * self.at[:m] / f32(max(self.t, 1)))
+        return gus, uavs
 
-    def _remember_uavs(self, obs: np.ndarray) -> np.ndarray:
-        """`AgentInputs._remember_uavs` for this UAV."""
-        self.met, parts = self._last_sight(self.met, obs, "uav")
-        return np.concatenate(parts)
-
-    def _last_sight(self, memory, obs, entity, values=None):
-        """`AgentInputs._last_sight` for this UAV: (the memory with `obs` taken in, its parts
-        seen once, relative x and y of the last sight from here, slots since / T)."""
-        lay, values, f32 = self.layout, values or {}, np.float32
-        visible = obs[lay[f"{entity}_visible"]] > 0
-        own = obs[lay["own_xy"]]
-        xy = own + np.stack([obs[lay[f"{entity}_dx"]], obs[lay[f"{entity}_dy"]]], -1)
-        now = np.full(len(visible), self.t, f32)
-        if memory is None:
-            memory = {"known": visible, "xy": xy, "at": np.zeros_like(now)}
-            memory.update({k: np.zeros_like(v) for k, v in values.items()})
-        memory = {
-            "known": memory["known"] | visible,
-            "xy": np.where(visible[:, None], xy, memory["xy"]),
-            "at": np.where(visible, now, memory["at"]),
-            **{k: np.where(visible, v, memory[k]) for k, v in values.items()},
-        }
-        known = memory["known"].astype(f32)
-        offset = (memory["xy"] - own) * known[:, None] * f32(self.relative or 1.0)
-        age = (f32(self.t) - memory["at"]) * known / f32(self.scenario.horizon)
-        return memory, [known, offset[:, 0], offset[:, 1], age]
-
-    def _cover(self, obs: np.ndarray) -> np.ndarray:
+    def _cover(self, own: np.ndarray) -> np.ndarray:
         """`AgentInputs._cover` for this UAV."""
-        own = obs[self.layout["own_xy"]]
-        offset = self.cells - own
-        sq = (offset * offset).sum(-1)
+        dx, dy = self.cells_x - own[0], self.cells_y - own[1]
+        sq = dx * dx + dy * dy
         near = sq <= self.near_sq
-        self.covered = near if self.covered is None else self.covered | near
-        left = ~self.covered
-        to = offset[np.where(self.covered, np.inf, sq).argmin()]
-        to = to * np.float32(left.any()) * np.float32(self.relative or 1.0)
-        return np.concatenate([[np.float32(left.sum()) / np.float32(len(left))], to]).astype(
-            np.float32
-        )
+        self.covered = near if self.covered is None else np.logical_or(self.covered, near, near)
+        sq[self.covered] = np.inf
+        nearest, left = sq.argmin(), len(sq) - np.count_nonzero(self.covered)
+        to = np.array([dx[nearest], dy[nearest]]) * np.float32(left > 0) * self.relative
+        return np.array([np.float32(left) / np.float32(len(sq)), *to], np.float32)
 
 
 class CheckpointAgent:

@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from env import UplinkEnv
-from marl.deploy import NumpyAgent
+from marl.deploy import NumpyAgent, NumpyEnsemble
 from marl.inputs import AgentInputs
 from marl.rollout import run_episodes
 
@@ -57,6 +57,33 @@ def test_numpy_executor_decides_like_the_entity_network(tiny, scheme, learner):
         for t in range(10):
             q, h = agent.step(batch.obs[kind][0, t, 0].numpy(), h)
             assert q == pytest.approx(q_seq[0, t].numpy(), abs=1e-5)
+
+
+@pytest.mark.parametrize(
+    "scheme, learner",
+    [
+        ("tapc", {"gu_head": "per_uav", "token_relations": True}),
+        ("tc", {"inputs_config": FULL_INPUTS, "uav_head": "toward", "token_relations": True}),
+    ],
+)
+def test_an_ensemble_of_entity_networks_runs_stacked_as_torch_means(tiny, scheme, learner):
+    # Three members of one architecture are one stacked network; a fourth of another
+    # hidden size is its own stack; the mean Q-values are torch's, slot after slot.
+    env = UplinkEnv(tiny, num_envs=1, scheme=scheme)
+    teams = [entity_team(env, hidden=24, seed=s, **learner) for s in (1, 2, 3)]
+    teams.append(entity_team(env, hidden=16, seed=4, **learner))
+    batch = run_episodes(env, teams[0], seed=5, epsilon=lambda t: 0.5)
+    for kind in teams[0].agents:
+        nets = [team.agents[kind] for team in teams]
+        deployed = NumpyEnsemble(nets)
+        assert sorted(stack.size for stack, _ in deployed.stacks) == [1, 3]
+        obs = batch.obs[kind][0, :, 0]
+        with torch.no_grad():
+            mean = torch.stack([net(obs.unsqueeze(0))[0][0] for net in nets]).mean(0)
+        h = deployed.initial_state()
+        for t in range(10):
+            q, h = deployed.step(obs[t].numpy(), h)
+            assert q == pytest.approx(mean[t].numpy(), abs=1e-5)
 
 
 @pytest.mark.parametrize("scheme", ["tapc", "fdma_tac"])
