@@ -23,7 +23,7 @@ from solvers.association import candidate_trajectories, matching, roaming_trajec
 from solvers.convex import BlockStats
 from solvers.links import LinkPlan, link_rates, project_feasible
 from solvers.power import power_step, true_objective
-from solvers.refine import refine
+from solvers.refine import exact_value, refine
 from solvers.schemes import rules_of
 from solvers.settings import SolverSettings
 from solvers.trajectory import trajectory_step
@@ -44,6 +44,7 @@ class RoundLog:
     fairness_weighted_gbit: float  # the evaluator's Gamma_f
     seconds: float
     block: str = "bcd"  # bcd (a power and a trajectory step) or refine (solvers.refine)
+    start: int = 0  # the start a refinement round refined: 0 BCD's plan, then the restarts
 
 
 @dataclasses.dataclass
@@ -115,19 +116,78 @@ def restart_plans(
     return starts
 
 
-def _refine_one(job: tuple) -> LinkPlan:
+def _refine_job(job: tuple) -> tuple[LinkPlan, bool, list[tuple[float, float]]]:
+    """Refine one start: (its plan, converged, each round's (Gamma_f in Gbit, seconds))."""
+    rounds: list[tuple[float, float]] = []
+    links, converged = refine(*job[:6], lambda k, value, s: rounds.append((value, s)), job[6])
+    return links, converged, rounds
+
+
+def _one_thread() -> None:
     torch.set_num_threads(1)  # one core per worker
-    return refine(*job[:6], None, job[6])
 
 
-def _refine_all(jobs: list[tuple], workers: int) -> list[LinkPlan]:
-    """Refine each start, in a process pool of `workers` when there are several."""
-    if workers <= 1 or len(jobs) <= 1:
-        return [refine(*job[:6], None, job[6]) for job in jobs]
-    from concurrent.futures import ProcessPoolExecutor
+class StartRefiner:
+    """Refines a solve's starts (BCD's plan and the restarts) on Gamma_f: every start for
+    `prune_rounds` rounds, then only the best `survivors` of them (by Gamma_f) on to
+    `refine_rounds` (with prune_rounds = 0 every start goes to the end); a start refined
+    further is refined exactly as if it had never paused. The work runs in a process pool of
+    `workers` when there are several starts, else here; the restarts' first rounds are handed
+    to the pool as soon as they are known (`begin`), so that they run beside BCD."""
 
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        return list(pool.map(_refine_one, jobs))
+    def __init__(self, scenario, uav_start, users, rules, settings: SolverSettings, deadline):
+        self.job_args = (scenario, uav_start, users, rules, deadline)
+        self.settings, total = settings, settings.refine_rounds
+        self.first = min(settings.prune_rounds, total) if settings.prune_rounds else total
+        self.pool = None
+
+    def __enter__(self) -> StartRefiner:
+        return self
+
+    def __exit__(self, kind, *exc) -> None:
+        if self.pool is not None:
+            # On an error, no waiting for the rounds still running in the workers.
+            self.pool.shutdown(wait=kind is None, cancel_futures=True)
+
+    def _job(self, links: LinkPlan, rounds: int) -> tuple:
+        scenario, uav_start, users, rules, deadline = self.job_args
+        return (scenario, links, uav_start, users, rounds, rules, deadline)
+
+    def _submit(self, jobs: list[tuple]) -> Callable[[], list]:
+        """Start refining `jobs`; a function returning their results in order."""
+        if self.pool is None:
+            return lambda: [_refine_job(job) for job in jobs]
+        futures = [self.pool.submit(_refine_job, job) for job in jobs]
+        return lambda: [f.result() for f in futures]
+
+    def begin(self, restarts: list[LinkPlan]) -> None:
+        """Set the restarts' first rounds going."""
+        if self.settings.workers > 1 and restarts:
+            from concurrent.futures import ProcessPoolExecutor
+
+            self.pool = ProcessPoolExecutor(self.settings.workers, initializer=_one_thread)
+        self.early = self._submit([self._job(start, self.first) for start in restarts])
+
+    def finish(
+        self, bcd_plan: LinkPlan, report: Callable[[int, int, list[tuple[float, float]]], None]
+    ) -> list[LinkPlan]:
+        """Every start's last plan, BCD's first; `report(start, its first round, [(Gamma_f,
+        seconds)] of its rounds)` as they come back."""
+        total = self.settings.refine_rounds
+        results = self._submit([self._job(bcd_plan, self.first)])() + self.early()
+        plans = [links for links, _, _ in results]
+        for i, (_, _, rounds) in enumerate(results):
+            report(i, 1, rounds)
+        scenario, uav_start, users, rules, _ = self.job_args
+        value = [exact_value(scenario, p, uav_start, users, rules)[0] for p in plans]
+        best = sorted(range(len(plans)), key=lambda i: -value[i])[: self.settings.survivors]
+        going = [i for i in best if not results[i][1]]  # those not converged yet
+        if total > self.first and going:
+            more = self._submit([self._job(plans[i], total - self.first) for i in going])()
+            for i, (links, _, rounds) in zip(going, more, strict=True):
+                plans[i] = links
+                report(i, self.first + 1, rounds)
+        return plans
 
 
 def solve_scenario(
@@ -173,70 +233,67 @@ def solve_scenario(
         )
     _, initial_name, links, best_plan, best_metrics = best
     best_links, initial_metrics = links, best_metrics
-    rounds: list[RoundLog] = []
-    previous = surrogate_value(scenario, links, users, settings.surrogate)
-    # The SCA blocks model one shared band: FDMA-TAC is planned by the refinement alone.
-    bcd_rounds = settings.max_rounds if rules.spectrum == "shared" else 0
     deadline = wall + settings.time_limit if settings.time_limit else math.inf
-    for k in range(1, bcd_rounds + 1):
-        start = time.perf_counter()
-        if start >= deadline:
-            break
-        if k > 1:
-            links = _rematch(settings.association, scenario, links, users, owner)
-        if rules.free_power:
-            links = power_step(scenario, links, users, settings.surrogate, blocks["power"])
-        links = trajectory_step(
-            scenario, links, users, uav_start, settings.surrogate, blocks["trajectory"]
-        )
-        links.uav_xy = project_feasible(scenario, links.uav_xy, uav_start)
-        links = rules.rematch(scenario, links, users)
-        plan, metrics = score(links)
-        value = surrogate_value(scenario, links, users, settings.surrogate)
-        log = RoundLog(k, value, metrics.fairness_weighted_gbit, time.perf_counter() - start)
-        rounds.append(log)
-        if progress:
-            progress(log)
-        if (
-            not metrics.violations
-            and metrics.fairness_weighted_gbit > best_metrics.fairness_weighted_gbit
-        ):
-            best_links, best_plan, best_metrics = links.copy(), plan, metrics
-        scale = max(abs(previous), 1e-12) if np.isfinite(previous) else 1.0
-        if np.isfinite(previous) and (value - previous) / scale < settings.tol:
-            break
-        previous = value
-    if settings.time_limit and not rounds and bcd_rounds:
-        raise SolverInputError(
-            f"--time-limit {settings.time_limit:g} s: over before the first round could start "
-            f"(the initial plan took {time.perf_counter() - wall:.2f} s); give more time"
-        )
-    if settings.refine_rounds:
-        base = len(rounds)
-
-        def refined(k: int, value: float, seconds: float) -> None:
-            log = RoundLog(base + k, math.nan, value, seconds, "refine")
+    with StartRefiner(scenario, uav_start, users, rules, settings, deadline) as refiner:
+        if settings.refine_rounds:
+            # The restarts do not depend on BCD: their first rounds run beside it.
+            refiner.begin(
+                restart_plans(scenario, settings, rules, initial, uav_start, users, owner)
+            )
+        rounds: list[RoundLog] = []
+        previous = surrogate_value(scenario, links, users, settings.surrogate)
+        # The SCA blocks model one shared band: FDMA-TAC is planned by the refinement alone.
+        bcd_rounds = settings.max_rounds if rules.spectrum == "shared" else 0
+        for k in range(1, bcd_rounds + 1):
+            start = time.perf_counter()
+            if start >= deadline:
+                break
+            if k > 1:
+                links = _rematch(settings.association, scenario, links, users, owner)
+            if rules.free_power:
+                links = power_step(scenario, links, users, settings.surrogate, blocks["power"])
+            links = trajectory_step(
+                scenario, links, users, uav_start, settings.surrogate, blocks["trajectory"]
+            )
+            links.uav_xy = project_feasible(scenario, links.uav_xy, uav_start)
+            links = rules.rematch(scenario, links, users)
+            plan, metrics = score(links)
+            value = surrogate_value(scenario, links, users, settings.surrogate)
+            log = RoundLog(k, value, metrics.fairness_weighted_gbit, time.perf_counter() - start)
             rounds.append(log)
             if progress:
                 progress(log)
-
-        starts = [
-            best_links,
-            *restart_plans(scenario, settings, rules, initial, uav_start, users, owner),
-        ]
-        jobs = [
-            (scenario, start, uav_start, users, settings.refine_rounds, rules, deadline)
-            for start in starts
-        ]
-        first = refine(*jobs[0][:6], refined, deadline)
-        others = _refine_all(jobs[1:], settings.workers)
-        for links in [first, *others]:
-            plan, metrics = score(links)
             if (
                 not metrics.violations
                 and metrics.fairness_weighted_gbit > best_metrics.fairness_weighted_gbit
             ):
-                best_plan, best_metrics = plan, metrics
+                best_links, best_plan, best_metrics = links.copy(), plan, metrics
+            scale = max(abs(previous), 1e-12) if np.isfinite(previous) else 1.0
+            if np.isfinite(previous) and (value - previous) / scale < settings.tol:
+                break
+            previous = value
+        if settings.time_limit and not rounds and bcd_rounds:
+            raise SolverInputError(
+                f"--time-limit {settings.time_limit:g} s: over before the first round could start "
+                f"(the initial plan took {time.perf_counter() - wall:.2f} s); give more time"
+            )
+        if settings.refine_rounds:
+            base = len(rounds)
+
+            def refined(start: int, first: int, logs: list[tuple[float, float]]) -> None:
+                for k, (value, seconds) in enumerate(logs, first):
+                    log = RoundLog(base + k, math.nan, value, seconds, "refine", start)
+                    rounds.append(log)
+                    if progress:
+                        progress(log)
+
+            for links in refiner.finish(best_links, refined):
+                plan, metrics = score(links)
+                if (
+                    not metrics.violations
+                    and metrics.fairness_weighted_gbit > best_metrics.fairness_weighted_gbit
+                ):
+                    best_plan, best_metrics = plan, metrics
     return SolverResult(
         best_plan,
         best_metrics,

@@ -60,9 +60,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         scenario = scenario.replace(seed=args.seed)
 
     def progress(log: RoundLog) -> None:
-        surrogate = "" if log.block == "refine" else f"surrogate {log.surrogate:.4f}  "
+        refined = log.block == "refine"
+        surrogate = "" if refined else f"surrogate {log.surrogate:.4f}  "
+        block = f"refine, start {log.start}" if refined else log.block
         print(
-            f"round {log.round} ({log.block}): {surrogate}"
+            f"round {log.round} ({block}): {surrogate}"
             f"Gamma_f {log.fairness_weighted_gbit:.3f} Gbit  {log.seconds:.2f} s",
             file=sys.stderr,
             flush=True,

@@ -75,16 +75,27 @@ class Objective:
         """Positions [T,U,2] from steps [T,U,2] (|step| <= V tau): clamped cumulative sums."""
         return (self.start + torch.cumsum(steps, 0)).clamp(0.0, self.s.area)
 
-    def rates(self, xy: torch.Tensor, served: torch.Tensor, power: torch.Tensor) -> torch.Tensor:
-        """Rates [T,M] (bit/s) of matching served [T,U] at powers power [T,U] (share of Pmax)."""
-        s = self.s
+    def link_mask(self, served: torch.Tensor) -> torch.Tensor:
+        """The links of matching served [T,U] as a mask [T,U,M]."""
         t_len, u_len = served.shape
-        m_len = self.users.shape[0]
-        users = self.users.expand(t_len, m_len, 2)
-        gain = physics.channel_gain(xy, users, s.height, s.rho0)  # [T,U,M]
         active = served >= 0
-        mask = torch.zeros(t_len, u_len, m_len, dtype=torch.bool)
+        mask = torch.zeros(t_len, u_len, self.users.shape[0], dtype=torch.bool)
         mask[active.nonzero(as_tuple=True) + (served[active],)] = True
+        return mask
+
+    def rates(
+        self,
+        xy: torch.Tensor,
+        served: torch.Tensor,
+        power: torch.Tensor,
+        mask: torch.Tensor | None = None,
+    ) -> torch.Tensor:
+        """Rates [T,M] (bit/s) of matching served [T,U] (its `link_mask`, if already made) at
+        powers power [T,U] (share of Pmax)."""
+        s = self.s
+        mask = self.link_mask(served) if mask is None else mask
+        users = self.users.expand(mask.shape[0], *self.users.shape)
+        gain = physics.channel_gain(xy, users, s.height, s.rho0)  # [T,U,M]
         # The power of GU m is its link's (a GU has at most one link in a matching).
         user_power = (mask.to(power.dtype) * (power * s.p_max).unsqueeze(-1)).sum(1)  # [T,M]
         return self.rate(gain, mask, user_power, s.noise_power, s.bandwidth)
@@ -142,16 +153,18 @@ def gradient_block(
     _project_steps(steps, limit)
     power = torch.tensor(np.clip(links.power, 0.0, 1.0), requires_grad=True)
     served = torch.as_tensor(links.served)
+    mask = objective.link_mask(served)  # the matching stays: its mask is made once
     groups = [{"params": [steps], "lr": lr_m}]
     if rules.free_power:
         groups.append({"params": [power], "lr": lr_power})
-    optimizer = torch.optim.Adam(groups)
+    # foreach: the same steps as the default loop over tensors, in fewer calls.
+    optimizer = torch.optim.Adam(groups, foreach=True)
     best, best_value = links, exact_value(scenario, links, uav_start, users, rules)
     best_value = best_value[0] if best_value[1] else -math.inf
     for i in range(iterations):
         optimizer.zero_grad()
         xy = objective.positions(steps)
-        gamma_f = objective.value(objective.rates(xy, served, power)) / 1e9
+        gamma_f = objective.value(objective.rates(xy, served, power, mask)) / 1e9
         loss = -gamma_f + COLLISION_WEIGHT * objective.collision_penalty(xy)
         loss.backward()
         optimizer.step()
@@ -258,10 +271,12 @@ def refine(
     rules: SchemeRules,
     progress=None,
     deadline: float = math.inf,
-) -> LinkPlan:
+) -> tuple[LinkPlan, bool]:
     """Alternate the scheduling and gradient blocks for up to `rounds` rounds, stopping when a
-    round gains less than 0.01% or at `deadline` (time.perf_counter()); `progress(round,
-    Gamma_f in Gbit, seconds)` after each. Returns the best feasible plan (never worse)."""
+    round gains less than 0.01% (converged) or at `deadline` (time.perf_counter());
+    `progress(round, Gamma_f in Gbit, seconds)` after each. Returns (the best feasible plan,
+    never worse, converged): a plan that has not converged goes on the same way when refined
+    again."""
     value, _ = exact_value(scenario, links, uav_start, users, rules)
     for k in range(1, rounds + 1):
         start = time.perf_counter()
@@ -273,6 +288,6 @@ def refine(
         if progress:
             progress(k, new_value, time.perf_counter() - start)
         if new_value < value * (1 + 1e-4):
-            break
+            return links, True
         value = new_value
-    return links
+    return links, False

@@ -40,12 +40,17 @@ class SolverSettings:
     the GUs among the UAVs; the best refined plan wins"""
     workers: int = 2
     """processes refining the starts at once (1 = in this process)"""
+    prune_rounds: int = 1
+    """refinement rounds every start gets; after them only the best `survivors` go on
+    (0 = every start refined to the end)"""
+    survivors: int = 2
+    """starts refined past `prune_rounds`: the best by Gamma_f"""
 
     @property
     def processes(self) -> int:
-        """Processes a solve keeps busy at once: the restarts after the first are refined in a
-        pool of `workers` when there are at least two of them."""
-        return self.workers if self.restarts >= 2 else 1
+        """Processes a solve keeps busy at once: the starts (BCD's plan and the restarts) are
+        refined in a pool of `workers` when there are several."""
+        return self.workers if self.restarts >= 1 and self.refine_rounds else 1
 
     def __post_init__(self) -> None:
         if self.association not in ASSOCIATIONS:
@@ -76,6 +81,11 @@ class SolverSettings:
             raise ValueError(
                 f"--restarts must be >= 0 and --workers >= 1, got {self.restarts} and "
                 f"{self.workers}"
+            )
+        if self.prune_rounds < 0 or self.survivors < 1:
+            raise ValueError(
+                f"--prune-rounds must be >= 0 and --survivors >= 1, got {self.prune_rounds} "
+                f"and {self.survivors}"
             )
         if self.refine_rounds < 0:
             raise ValueError(f"--refine-rounds: must be >= 0, got {self.refine_rounds}")

@@ -194,7 +194,7 @@ def test_cli_writes_the_plan_and_prints_json(tmp_path):
     assert report["metrics"]["violations"] == []
     assert 0 <= report["certified_gap"] < 1
     assert report["solver"]["rounds"] >= 1 and "compile_s" in report["solver"]
-    assert "round 1 (bcd):" in proc.stderr and "(refine)" in proc.stderr  # progress on stderr
+    assert "round 1 (bcd):" in proc.stderr and "(refine, start 0)" in proc.stderr  # on stderr
     check = run_module(
         "env.evaluate", "--scenario", "scenarios/tiny.yaml", "--plan", str(out), "--json"
     )
@@ -435,3 +435,24 @@ def test_restarts_in_a_process_pool_never_do_worse_than_one_start(tiny):
     assert several.metrics.fairness_weighted_gbit >= one.metrics.fairness_weighted_gbit
     proc = run_cli("--restarts", "-1")
     assert proc.returncode == 2 and "--restarts must be >= 0" in proc.stderr
+
+
+def test_pruned_starts_leave_the_survivors_refined_as_if_never_paused(tiny):
+    # With as many survivors as starts, pruning after two rounds only pauses each start:
+    # the same plan as refining every start to the end in one go.
+    every = SolverSettings(refine_rounds=4, restarts=2, workers=1, prune_rounds=0)
+    paused = SolverSettings(refine_rounds=4, restarts=2, workers=1, prune_rounds=2, survivors=3)
+    pruned = SolverSettings(refine_rounds=4, restarts=2, workers=2, prune_rounds=1, survivors=1)
+    a, b = solve_scenario(tiny, every), solve_scenario(tiny, paused)
+    assert np.array_equal(a.plan.uav_xy, b.plan.uav_xy) and np.array_equal(
+        a.plan.power, b.plan.power
+    )
+    assert a.metrics.fairness_weighted_gbit == b.metrics.fairness_weighted_gbit
+    # Pruned, each start shows its rounds: three starts' first round, one start's later ones.
+    rounds = [
+        (r.start, r.round) for r in solve_scenario(tiny, pruned).rounds if r.block == "refine"
+    ]
+    assert {s for s, _ in rounds} == {0, 1, 2}
+    assert len({s for s, k in rounds if k > rounds[0][1]}) == 1
+    proc = run_cli("--survivors", "0")
+    assert proc.returncode == 2 and "--survivors >= 1" in proc.stderr
