@@ -1,16 +1,20 @@
 """Training throughput of a recipe: slots collected per second for K = 1 and K = 32 parallel
-episodes, and seconds per update of the recipe's batch, side by side for its own update (e.g.
-windows with burn-in, `chunk_slots`) and for updates on whole episodes (the paper's). Prints
-one JSON object.
+episodes, seconds per update of the recipe's batch, side by side for its own update (e.g.
+windows with burn-in, `chunk_slots`) and for updates on whole episodes (the paper's), and
+where a training second goes: the recipe trained for `--seconds` with the trainer's own
+stopwatch (collect, sample, update, average, validate; the rest is logging and checkpoints),
+with `--num-envs K` beside it when given (updates per collection scaled to keep the
+recipe's updates per episode). Prints one JSON object.
 
     python benchmarks/train_throughput.py [--config configs/hc_qmix_tapc_paper.yaml]
-        [--updates 10]
+        [--updates 10] [--seconds 180] [--num-envs 32] [--device cpu]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import tempfile
 import time
 
 import torch
@@ -56,13 +60,51 @@ def updates(recipe: dict, count: int, **settings) -> dict:
     }
 
 
+def breakdown(recipe: dict, seconds: float, **settings) -> dict:
+    """The recipe trained for `seconds` of wall time: where the time went, and its rates."""
+    flat = flat_settings(recipe)
+    flat.update(minutes=seconds / 60, episodes=None, **settings)
+    with tempfile.TemporaryDirectory() as run_dir:
+        trainer = Trainer(TrainConfig.flat(**{**flat, "run_dir": run_dir}))
+        summary = trainer.run()
+    wall = summary["wall_s"]
+    parts = dict(trainer.stopwatch.seconds)
+    parts["logging_checkpoints_targets"] = wall - sum(parts.values())
+    return {
+        "num_envs": trainer.config.run.num_envs,
+        "updates_per_collection": trainer.config.learner.updates_per_collection,
+        "wall_s": round(wall, 1),
+        "share": {k: round(v / wall, 3) for k, v in parts.items()},
+        "collected_slots_per_s": round(trainer.counters["slots"] / wall),
+        "updates_per_s": round(summary["updates"] / wall, 3),
+    }
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--config", default="configs/hc_qmix_tapc_paper.yaml")
     parser.add_argument("--updates", type=int, default=10)
+    parser.add_argument("--seconds", type=float, default=180.0, help="0: no breakdown")
+    parser.add_argument("--num-envs", type=int, help="a second breakdown with K episodes")
+    parser.add_argument("--device", default="cpu", help="torch device of the breakdown")
     args = parser.parse_args()
     recipe = load_recipe(args.config)
-    result: dict = {"config": args.config}
+    result: dict = {"config": args.config, "device": args.device}
+    if args.seconds > 0:
+        result["breakdown"] = [breakdown(recipe, args.seconds, device=args.device)]
+        if args.num_envs:
+            own = result["breakdown"][0]
+            scale = args.num_envs / own["num_envs"]
+            per = max(1, round(own["updates_per_collection"] * scale))
+            result["breakdown"].append(
+                breakdown(
+                    recipe,
+                    args.seconds,
+                    device=args.device,
+                    num_envs=args.num_envs,
+                    updates_per_collection=per,
+                )
+            )
     for k in (1, 32):
         result[f"collected_slots_per_s_K={k}"] = round(collection(recipe, k))
     own = updates(recipe, args.updates)

@@ -10,6 +10,7 @@ time, each window led by burn-in slots that only rebuild the GRU state, as in R2
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import torch
 
@@ -62,7 +63,8 @@ def check_window(slots: int, burn_in: int, horizon: int) -> None:
 
 
 class EpisodeBuffer:
-    """Ring buffer of the most recent `capacity` episodes."""
+    """Ring buffer of the most recent `capacity` episodes, on `device` (where the learner is,
+    so that a sampled batch needs no copy)."""
 
     def __init__(
         self,
@@ -70,44 +72,52 @@ class EpisodeBuffer:
         horizon: int,
         agent_shapes: dict[str, tuple[int, int, int]],  # type -> (N, obs_dim, num_actions)
         state_dim: int,
+        device: torch.device | str = "cpu",
     ) -> None:
-        self.capacity, self.horizon = capacity, horizon
+        self.capacity, self.horizon, self.device = capacity, horizon, torch.device(device)
         self.types = list(agent_shapes)
         t1 = horizon + 1
-        self.obs = {k: torch.zeros(capacity, t1, n, d) for k, (n, d, _) in agent_shapes.items()}
+        zeros = functools.partial(torch.zeros, device=self.device)
+        self.obs = {k: zeros(capacity, t1, n, d) for k, (n, d, _) in agent_shapes.items()}
         self.avail = {
-            k: torch.zeros(capacity, t1, n, a, dtype=torch.bool)
-            for k, (n, _, a) in agent_shapes.items()
+            k: zeros(capacity, t1, n, a, dtype=torch.bool) for k, (n, _, a) in agent_shapes.items()
         }
         self.actions = {
-            k: torch.zeros(capacity, horizon, n, dtype=torch.long)
+            k: zeros(capacity, horizon, n, dtype=torch.long)
             for k, (n, _, _) in agent_shapes.items()
         }
-        self.state = torch.zeros(capacity, t1, state_dim)
-        self.reward = torch.zeros(capacity, horizon)
-        self.filled = torch.zeros(capacity, horizon)
+        self.state = zeros(capacity, t1, state_dim)
+        self.reward = zeros(capacity, horizon)
+        self.filled = zeros(capacity, horizon)
         self.size = 0
         self._next = 0
 
     def add(self, batch: EpisodeBatch) -> None:
         """Store a batch of episodes, overwriting the oldest when full."""
         b = batch.reward.shape[0]
-        idx = (self._next + torch.arange(b)) % self.capacity
+        idx = (self._next + torch.arange(b, device=self.device)) % self.capacity
         for k in self.types:
-            self.obs[k][idx] = batch.obs[k].cpu()
-            self.avail[k][idx] = batch.avail[k].cpu()
-            self.actions[k][idx] = batch.actions[k].cpu()
-        self.state[idx] = batch.state.cpu()
-        self.reward[idx] = batch.reward.cpu()
-        self.filled[idx] = batch.filled.cpu()
+            self.obs[k][idx] = batch.obs[k].to(self.device)
+            self.avail[k][idx] = batch.avail[k].to(self.device)
+            self.actions[k][idx] = batch.actions[k].to(self.device)
+        self.state[idx] = batch.state.to(self.device)
+        self.reward[idx] = batch.reward.to(self.device)
+        self.filled[idx] = batch.filled.to(self.device)
         self._next = int((self._next + b) % self.capacity)
         self.size = min(self.size + b, self.capacity)
+
+    def _draw_episodes(self, batch_size: int, generator: torch.Generator | None) -> torch.Tensor:
+        """`batch_size` distinct stored episodes, drawn on the generator's device."""
+        drawn = generator.device if generator is not None else self.device
+        return torch.randperm(self.size, generator=generator, device=drawn)[:batch_size].to(
+            self.device
+        )
 
     def sample(self, batch_size: int, generator: torch.Generator | None = None) -> EpisodeBatch:
         """Uniformly sampled episodes (without replacement within the batch)."""
         if self.size < batch_size:
             raise ValueError(f"buffer holds {self.size} episodes, fewer than batch {batch_size}")
-        idx = torch.randperm(self.size, generator=generator)[:batch_size]
+        idx = self._draw_episodes(batch_size, generator)
         return EpisodeBatch(
             obs={k: v[idx] for k, v in self.obs.items()},
             avail={k: v[idx] for k, v in self.avail.items()},
@@ -133,10 +143,13 @@ class EpisodeBuffer:
         if self.size < batch_size:
             raise ValueError(f"buffer holds {self.size} episodes, fewer than batch {batch_size}")
         width = slots + burn_in
-        idx = torch.randperm(self.size, generator=generator)[:batch_size]
-        start = torch.randint(0, horizon - slots + 1, (batch_size,), generator=generator)
+        idx = self._draw_episodes(batch_size, generator)
+        drawn = generator.device if generator is not None else self.device
+        start = torch.randint(
+            0, horizon - slots + 1, (batch_size,), generator=generator, device=drawn
+        ).to(self.device)
         first = (start - burn_in).clamp(min=0)  # the window's first slot
-        steps = first[:, None] + torch.arange(width + 1)  # [B, W+1] (the last: the next step)
+        steps = first[:, None] + torch.arange(width + 1, device=self.device)  # [B, W+1]: + next
         rows = idx[:, None]
         trained = (steps[:, :-1] >= start[:, None]) & (steps[:, :-1] < (start + slots)[:, None])
         return EpisodeBatch(

@@ -33,8 +33,10 @@ class AgentQNetwork(nn.Module):
         """The GRU's input [..., hidden] for obs [..., obs_dim]."""
         return torch.relu(self.fc_in(obs)) if self.encoder is None else self.encoder(obs)
 
-    def initial_state(self, batch: int, device: torch.device | str = "cpu") -> torch.Tensor:
-        """All-zero hidden state [1, batch, hidden] (Algorithm 1, line 5)."""
+    def initial_state(self, batch: int, device: torch.device | str | None = None) -> torch.Tensor:
+        """All-zero hidden state [1, batch, hidden] (Algorithm 1, line 5), on the network's
+        device unless one is given."""
+        device = self.fc_out.weight.device if device is None else device
         return torch.zeros(1, batch, self.hidden, device=device)
 
     def forward(self, obs: torch.Tensor, h: torch.Tensor | None = None):

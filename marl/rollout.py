@@ -35,7 +35,8 @@ def explore(
     if epsilon <= 0:
         return greedy
     b, n = greedy.shape
-    chosen = torch.rand(b, n, generator=generator) < epsilon
+    # Drawn where the generator is (the trainer keeps it on its device).
+    chosen = torch.rand(b, n, generator=generator, device=greedy.device) < epsilon
     random = torch.multinomial(avail.reshape(b * n, -1).float(), 1, generator=generator)
     return torch.where(chosen, random.view(b, n), greedy)
 
@@ -104,5 +105,5 @@ def run_episodes(
         actions={k: torch.stack(v, 1) for k, v in act_seq.items()},
         state=torch.stack(states, 1),
         reward=torch.stack(rewards, 1).float(),
-        filled=torch.ones(b, horizon),
+        filled=torch.ones(b, horizon, device=env.device),
     )

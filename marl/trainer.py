@@ -5,6 +5,7 @@ snapshots on validation layouts, checkpoint and log into the run directory (`mar
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import math
 import random
@@ -100,7 +101,9 @@ class Trainer:
         self.env = UplinkEnv(self.scenario, run.num_envs, run.scheme, device=run.device)
         self.eval_env = UplinkEnv(self.scenario, run.eval_episodes, run.scheme, device=run.device)
         inputs = AgentInputs(self.env, effective_inputs(config))
-        self.learner = build_learner(config, self.env, inputs)
+        # Networks, mixer and optimizer are made where they run (no copy from the CPU after).
+        with torch.device(run.device):
+            self.learner = build_learner(config, self.env, inputs)
         self.team = Team(self.learner.agents, inputs.inputs)
         averaged = getattr(self.learner, "average_agents", None)  # MADDPG keeps none
         self.average_team = None if averaged is None else Team(averaged, inputs.inputs)
@@ -109,11 +112,12 @@ class Trainer:
         if self.env.num_user_agents:
             shapes["user"] = (self.env.num_user_agents, inputs.user_dim, layout.num_user_actions)
         self.buffer = EpisodeBuffer(
-            learn.buffer_episodes, self.scenario.horizon, shapes, inputs.state_dim
+            learn.buffer_episodes, self.scenario.horizon, shapes, inputs.state_dim, run.device
         )
         # The run's training layouts: seeds seed * 2^32 + episode of the training stream.
         self.layout_base = run.seed * 2**32
-        self.generator = torch.Generator().manual_seed(run.seed)
+        # Exploration and sampling draw on the run's device: on a GPU a stream of its own.
+        self.generator = torch.Generator(device=run.device).manual_seed(run.seed)
         self.counters = {
             "episodes": 0,
             "slots": 0,
@@ -124,6 +128,7 @@ class Trainer:
         }
         self.evaluations: list[list[float]] = []  # [episodes, validation Gamma_f]
         self.stop_requested = False
+        self.stopwatch = Stopwatch()
 
     # ----------------------------------------------------------------- schedule
     def epsilon(self, slots: int) -> float:
@@ -155,7 +160,14 @@ class Trainer:
         with reading("checkpoint: cannot resume"):
             self.learner.load_state_dict(data)
             set_rng_state(data["rng"])
-            self.generator.set_state(data["generator"])
+            saved_on = torch.device(data["config"]["run"].get("device", "cpu"))
+            if saved_on.type == self.generator.device.type:
+                self.generator.set_state(data["generator"])
+            else:
+                # A resume on another kind of device cannot continue the saved stream (each
+                # kind has its own generator): a new one, seeded by where the run stands.
+                episodes = int(data["counters"]["episodes"])
+                self.generator.manual_seed(self.config.run.seed * 2**32 + episodes)
         self.counters.update(data["counters"])
         self.evaluations = [list(e) for e in data["evaluations"]]
 
@@ -264,7 +276,7 @@ class Trainer:
     def learn(self) -> dict[str, float]:
         """The updates after one collection (none until the buffer holds a batch), at the
         scheduled learning rate, each added to the weight average once it has begun."""
-        learn, run = self.config.learner, self.config.run
+        learn = self.config.learner
         info = {"loss": math.nan}
         if self.buffer.size < learn.batch_episodes:
             return info
@@ -272,9 +284,13 @@ class Trainer:
             self.learner.set_learning_rate(self.learning_rate(self.counters["slots"]))
         averaging = learn.average_from_slots and self.counters["slots"] >= learn.average_from_slots
         for _ in range(learn.updates_per_collection):
-            info = self.learner.train_step(self.sample().to(run.device))
+            with self.stopwatch("sample"):
+                batch = self.sample()
+            with self.stopwatch("update"):
+                info = self.learner.train_step(batch)
             if averaging:
-                self.learner.add_to_average()
+                with self.stopwatch("average"):
+                    self.learner.add_to_average()
         return info
 
     def follow_targets(self) -> None:
@@ -328,10 +344,12 @@ class Trainer:
         last_eval = self.evaluations[-1][1] if self.evaluations else math.nan
         try:
             while not self.finished(start):
-                train_value = self.collect()
+                with self.stopwatch("collect"):
+                    train_value = self.collect()
                 info = self.learn()
                 self.follow_targets()
-                score = self.validate(start, run_dir)
+                with self.stopwatch("validate"):
+                    score = self.validate(start, run_dir)
                 episodes = self.counters["episodes"]
                 if score is not None:
                     last_eval = score
@@ -385,6 +403,22 @@ class Trainer:
             "eval_gamma_f_gbit": last_eval,
             "interrupted": self.stop_requested,
         }
+
+
+class Stopwatch:
+    """Wall seconds spent in each part of the training loop (collect, sample, update, average,
+    validate); what is left of a run's time is logging and checkpoints."""
+
+    def __init__(self) -> None:
+        self.seconds: dict[str, float] = {}
+
+    @contextlib.contextmanager
+    def __call__(self, part: str):
+        start = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.seconds[part] = self.seconds.get(part, 0.0) + time.perf_counter() - start
 
 
 class RunLog:
