@@ -102,6 +102,9 @@ def main() -> None:
             }
         )
     rows = out["paper_seeds"]
+    if not rows:
+        print(json.dumps(out, indent=2))
+        return
     out["summary"] = {
         "mean_solver_gbit": statistics.mean(r["solver_gbit"] for r in rows),
         "mean_bcd_only_gbit": statistics.mean(r["bcd_only_gbit"] for r in rows),
