@@ -30,9 +30,9 @@ def trainer_for(recipe: dict, num_envs: int, **settings) -> Trainer:
     return Trainer(TrainConfig.flat(**{**flat, "run_dir": "/tmp/train_throughput"}))
 
 
-def collection(recipe: dict, num_envs: int) -> float:
+def collection(recipe: dict, num_envs: int, **settings) -> float:
     """Slots collected per second by epsilon-greedy acting on K parallel episodes."""
-    trainer = trainer_for(recipe, num_envs)
+    trainer = trainer_for(recipe, num_envs, **settings)
     trainer.collect()  # warm-up
     start = time.perf_counter()
     for _ in range(2):
@@ -86,7 +86,7 @@ def main() -> None:
     parser.add_argument("--updates", type=int, default=10)
     parser.add_argument("--seconds", type=float, default=180.0, help="0: no breakdown")
     parser.add_argument("--num-envs", type=int, help="a second breakdown with K episodes")
-    parser.add_argument("--device", default="cpu", help="torch device of the breakdown")
+    parser.add_argument("--device", default="cpu", help="torch device: cpu, cuda, cuda:N")
     args = parser.parse_args()
     recipe = load_recipe(args.config)
     result: dict = {"config": args.config, "device": args.device}
@@ -106,9 +106,9 @@ def main() -> None:
                 )
             )
     for k in (1, 32):
-        result[f"collected_slots_per_s_K={k}"] = round(collection(recipe, k))
-    own = updates(recipe, args.updates)
-    whole = updates(recipe, args.updates, chunk_slots=0, burn_in_slots=0)
+        result[f"collected_slots_per_s_K={k}"] = round(collection(recipe, k, device=args.device))
+    own = updates(recipe, args.updates, device=args.device)
+    whole = updates(recipe, args.updates, chunk_slots=0, burn_in_slots=0, device=args.device)
     result["recipe_updates"] = own
     result["whole_episode_updates"] = whole
     result["updates_per_s_ratio"] = round(own["updates_per_s"] / whole["updates_per_s"], 2)
