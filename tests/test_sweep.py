@@ -21,6 +21,12 @@ GRID = [
     "--schemes", "tapc,tc", "--budget-episodes", "8", "--workers", "2",
 ]  # fmt: skip
 TASKS = 3 * 3 * 2 + 3  # (solver, hover, rule) x 3 (point, scheme) x 2 layouts + 3 MARL
+# Its point U = 2 under TC alone, for the resumes: the same tasks, so the same rows.
+POINT = [
+    "--figure", "6", "--scenario", "scenarios/tiny.yaml", "--values", "2", "--seeds", "2",
+    "--schemes", "tc", "--budget-episodes", "8", "--workers", "2",
+]  # fmt: skip
+POINT_TASKS = 3 * 2 + 1
 
 
 def table(out):
@@ -60,7 +66,7 @@ def test_a_sweep_stores_one_result_per_task_and_draws_the_figure(uninterrupted):
 
 
 def _kill_then_resume(out, backend: str):
-    command = [sys.executable, "-m", "experiments.sweep", *GRID, "--out", str(out)]
+    command = [sys.executable, "-m", "experiments.sweep", *POINT, "--out", str(out)]
     command += ["--backend", backend]
     proc = subprocess.Popen(command, cwd=ROOT, stderr=subprocess.DEVNULL)
     tasks = out / "tasks"
@@ -71,12 +77,12 @@ def _kill_then_resume(out, backend: str):
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     before = {p.name: (p.stat().st_mtime_ns, p.read_text()) for p in tasks.glob("*.json")}
-    assert 3 <= len(before) < TASKS
+    assert 3 <= len(before) < POINT_TASKS
     again = subprocess.run(command, cwd=ROOT, capture_output=True, text=True)
     assert again.returncode == 0, again.stderr
-    assert f"{TASKS} tasks, {len(before)} already done" in again.stderr
+    assert f"{POINT_TASKS} tasks, {len(before)} already done" in again.stderr
     after = {p.name: (p.stat().st_mtime_ns, p.read_text()) for p in tasks.glob("*.json")}
-    assert len(after) == TASKS
+    assert len(after) == POINT_TASKS
     assert all(after[name] == kept for name, kept in before.items())  # none redone
     return again
 
@@ -84,7 +90,8 @@ def _kill_then_resume(out, backend: str):
 @pytest.mark.parametrize("backend", ["local", "ray"])
 def test_a_killed_sweep_resumes_to_the_uninterrupted_table(tmp_path, uninterrupted, backend):
     _kill_then_resume(tmp_path / "fig6", backend)
-    assert table(tmp_path / "fig6") == table(uninterrupted)
+    point = [r for r in table(uninterrupted) if (r["value"], r["scheme"]) == ("2.0", "tc")]
+    assert table(tmp_path / "fig6") == point
 
 
 def test_a_failing_task_is_retried_once_recorded_and_does_not_sink_the_sweep(tmp_path):
