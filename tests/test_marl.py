@@ -317,3 +317,12 @@ def test_the_numpy_executor_decides_like_the_torch_network(tiny):
         q_np, h_np = agent.step(x[0].numpy(), h_np)
         assert q_np == pytest.approx(q_torch[0].numpy(), abs=1e-5)
         assert h_np == pytest.approx(h_torch[0, 0].numpy(), abs=1e-5)
+
+
+def test_the_trainer_times_each_part_of_its_loop(tmp_path):
+    trainer = Trainer(small_config(tmp_path, episodes=12))
+    summary = trainer.run()
+    seconds = trainer.stopwatch.seconds
+    assert {"collect", "sample", "update", "validate"} <= set(seconds)
+    assert all(s > 0 for s in seconds.values())
+    assert sum(seconds.values()) <= summary["wall_s"]
