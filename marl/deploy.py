@@ -149,12 +149,12 @@ class StackedNetworks:
         # Each group's token MLP, padded to the grid's width and stacked: [M, G, W, e].
         w1, w2 = np.zeros((m, g, t.w, e), F32), np.zeros((m, g, e, e), F32)
         b1, b2 = np.zeros((m, g, 1, e), F32), np.zeros((m, g, 1, e), F32)
-        for m, encoder in enumerate(encoders):
+        for i, encoder in enumerate(encoders):
             for k, name in enumerate(t.names):
                 first, second = encoder.tokens[name][0], encoder.tokens[name][2]
                 w, b = _weight(first)
-                w1[m, k, : len(w)], b1[m, k, 0] = w, b
-                w2[m, k], b2[m, k, 0] = _weight(second)
+                w1[i, k, : len(w)], b1[i, k, 0] = w, b
+                w2[i, k], b2[i, k, 0] = _weight(second)
         self.t_w1, self.t_b1, self.t_w2, self.t_b2 = w1, b1, w2, b2
         self.attend = np.array([k for k, n in enumerate(t.names) if enc.pooling[n] == "attend"])
         self.ordered = [k for k, n in enumerate(t.names) if enc.pooling[n] == "ordered"]
