@@ -106,12 +106,14 @@ class EpisodeBuffer:
         self._next = int((self._next + b) % self.capacity)
         self.size = min(self.size + b, self.capacity)
 
+    def _drawn_on(self, generator: torch.Generator | None) -> torch.device:
+        """Where random draws are made: the generator's device (the buffer's without one)."""
+        return generator.device if generator is not None else self.device
+
     def _draw_episodes(self, batch_size: int, generator: torch.Generator | None) -> torch.Tensor:
-        """`batch_size` distinct stored episodes, drawn on the generator's device."""
-        drawn = generator.device if generator is not None else self.device
-        return torch.randperm(self.size, generator=generator, device=drawn)[:batch_size].to(
-            self.device
-        )
+        """`batch_size` distinct stored episodes."""
+        drawn = torch.randperm(self.size, generator=generator, device=self._drawn_on(generator))
+        return drawn[:batch_size].to(self.device)
 
     def sample(self, batch_size: int, generator: torch.Generator | None = None) -> EpisodeBatch:
         """Uniformly sampled episodes (without replacement within the batch)."""
@@ -144,9 +146,12 @@ class EpisodeBuffer:
             raise ValueError(f"buffer holds {self.size} episodes, fewer than batch {batch_size}")
         width = slots + burn_in
         idx = self._draw_episodes(batch_size, generator)
-        drawn = generator.device if generator is not None else self.device
         start = torch.randint(
-            0, horizon - slots + 1, (batch_size,), generator=generator, device=drawn
+            0,
+            horizon - slots + 1,
+            (batch_size,),
+            generator=generator,
+            device=self._drawn_on(generator),
         ).to(self.device)
         first = (start - burn_in).clamp(min=0)  # the window's first slot
         steps = first[:, None] + torch.arange(width + 1, device=self.device)  # [B, W+1]: + next

@@ -136,6 +136,7 @@ class StackedNetworks:
             # Its first layer on [h, token] split in two, so that h's part is computed once.
             self.pu_wh, self.pu_wt = w1[:, : self.hidden], w1[:, self.hidden :]
             self.pu_w2, self.pu_b2 = _linears([n.per_uav[2] for n in nets])
+            self.uav_group = self.tokens.names.index("uavs")
         self.toward = getattr(first, "toward", None) is not None
         if self.toward:
             self._toward(nets)
@@ -212,7 +213,7 @@ class StackedNetworks:
     def step(self, x: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(the members' summed Q-values [A], new hidden [M, 1, H]) for input x [D]."""
         if self.entity:
-            emb, tokens, present, square = self._encode(x)
+            emb, tokens, attended, square = self._encode(x)
         else:
             emb = np.maximum(x[None] @ self.w_in + self.b_in, 0.0)  # [M, 1, H]
         gi = emb @ self.w_ih + self.b_ih  # [M, 1, 3H]
@@ -224,27 +225,29 @@ class StackedNetworks:
         h = n + z * (h - n)
         q = h @ self.w_out + self.b_out  # [M, 1, A]
         if self.per_uav:
-            token = tokens[:, self.tokens.names.index("uavs")]  # [M, U, e], in UAV order
+            token = tokens[:, self.uav_group]  # [M, U, e], in UAV order
             hidden = np.maximum(h @ self.pu_wh + token @ self.pu_wt + self.pu_b1, 0.0)
             q = np.concatenate([q, hidden @ self.pu_w2 + self.pu_b2], 1).reshape(self.size, -1)
         else:
             q = q[:, 0]
         if self.toward:
-            q = q + self._toward_q(x, h, tokens, present, square)
+            q = q + self._toward_q(x, h, attended, square)
         return (q[0] if self.size == 1 else q.sum(0)), h
 
     def _encode(self, x: np.ndarray):
         """`EntityEncoder.encode` for every member: (embedding [M, 1, H], tokens [M, G, n, e]
-        zero where absent, present [G, n], squared distance [G, n])."""
+        zero where absent, the attended groups' (tokens [M, A, n, e], present [A, n]) or None,
+        squared distance [G, n])."""
         grid, present, square = self.tokens.fill(x)
         own = np.maximum(x[None, self.own_index] @ self.w_own + self.b_own, 0.0)  # [M, 1, e]
         hidden = np.maximum(grid @ self.t_w1 + self.t_b1, 0.0)  # [M, G, n, e]
         tokens = (hidden @ self.t_w2 + self.t_b2) * present[..., None]
-        parts = [own]
+        parts, attended = [own], None
         if len(self.attend):
             m, a, n = self.size, len(self.attend), self.tokens.n
             seen = present if self.all_attend else present[self.attend]  # [A, n]
             keys = tokens if self.all_attend else tokens[:, self.attend]  # [M, A, n, e]
+            attended = (keys, seen)
             k = keys.reshape(m, a, n, self.heads, self.head_dim)
             q = (own @ self.w_q + self.b_q).reshape(m, a, 1, self.heads, self.head_dim)
             logits = np.where(seen[..., None], (k * q).sum(-1), -np.inf)  # [M, A, n, heads]
@@ -258,13 +261,11 @@ class StackedNetworks:
         for k in self.ordered:
             parts.append(tokens[:, k, : self.tokens.counts[k]].reshape(self.size, 1, -1))
         emb = np.maximum(np.concatenate(parts, -1) @ self.w_emb + self.b_emb, 0.0)
-        return emb, tokens, present, square
+        return emb, tokens, attended, square
 
-    def _toward_q(self, x, h, tokens, present, square) -> np.ndarray:
+    def _toward_q(self, x, h, attended, square) -> np.ndarray:
         """`EntityQNetwork.toward_q` for every member: [M, A]."""
-        m, a = self.size, len(self.attend)
-        keys = tokens if self.all_attend else tokens[:, self.attend]
-        seen = present if self.all_attend else present[self.attend]
+        (keys, seen), m, a = attended, self.size, len(self.attend)
         xy = self.tokens.grid[:, :, 1:3]  # this step's token offsets
         heading = xy / np.sqrt(square + self.reach2)[..., None]  # [G, n, 2], `heading`
         heading = heading if self.all_attend else heading[self.attend]

@@ -50,14 +50,15 @@ class OnboardInputs:
         self.agent_id = np.eye(count, dtype=f32)[index]
         self.horizon = f32(s.horizon)
         # The entities a UAV remembers: the GUs (memory) and then the other UAVs (uav_memory).
-        self.remembers = [e for e, on in (("gu", inputs.memory), ("uav", inputs.uav_memory)) if on]
-        self.remembers = self.remembers if kind == "uav" else []
+        wanted = (("gu", inputs.memory), ("uav", inputs.uav_memory)) if kind == "uav" else ()
+        self.remembers = [e for e, on in wanted if on]
         if self.remembers:
             cols = lambda seg: np.concatenate(  # noqa: E731
                 [np.arange(lay[f"{e}_{seg}"].start, lay[f"{e}_{seg}"].stop) for e in self.remembers]
             )
             self.visible_at, self.dxy_at = cols("visible"), np.stack([cols("dx"), cols("dy")], -1)
             self.gus = s.num_users if inputs.memory else 0
+            self.average_at = lay["gu_average"] if inputs.memory else None
         self.own_at = lay["own_xy"] if kind == "uav" else None
         self.cells_x, self.cells_y = cover_cells().astype(f32).T.copy()
         self.near_sq = f32((s.sense_range / s.area) ** 2)
@@ -117,7 +118,7 @@ class OnboardInputs:
         parts = [known, offset[:, 0], offset[:, 1], age]
         gus, uavs = [p[:m] for p in parts], [p[m:] for p in parts]
         if m:
-            np.copyto(self.average, obs[self.layout["gu_average"]], where=visible[:m])
+            np.copyto(self.average, obs[self.average_at], where=visible[:m])
             then = self.average * gus[0]
             gus.append(then)
             if self.inputs.forecast:

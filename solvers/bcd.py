@@ -136,8 +136,8 @@ class StartRefiner:
     to the pool as soon as they are known (`begin`), so that they run beside BCD."""
 
     def __init__(self, scenario, uav_start, users, rules, settings: SolverSettings, deadline):
-        self.job_args = (scenario, uav_start, users, rules, deadline)
-        self.settings, total = settings, settings.refine_rounds
+        self.scenario, self.uav_start, self.users, self.rules = scenario, uav_start, users, rules
+        self.deadline, self.settings, total = deadline, settings, settings.refine_rounds
         self.first = min(settings.prune_rounds, total) if settings.prune_rounds else total
         self.pool = None
 
@@ -150,8 +150,7 @@ class StartRefiner:
             self.pool.shutdown(wait=kind is None, cancel_futures=True)
 
     def _job(self, links: LinkPlan, rounds: int) -> tuple:
-        scenario, uav_start, users, rules, deadline = self.job_args
-        return (scenario, links, uav_start, users, rounds, rules, deadline)
+        return (self.scenario, links, self.uav_start, self.users, rounds, self.rules, self.deadline)
 
     def _submit(self, jobs: list[tuple]) -> Callable[[], list]:
         """Start refining `jobs`; a function returning their results in order."""
@@ -178,8 +177,9 @@ class StartRefiner:
         plans = [links for links, _, _ in results]
         for i, (_, _, rounds) in enumerate(results):
             report(i, 1, rounds)
-        scenario, uav_start, users, rules, _ = self.job_args
-        value = [exact_value(scenario, p, uav_start, users, rules)[0] for p in plans]
+        value = [
+            exact_value(self.scenario, p, self.uav_start, self.users, self.rules)[0] for p in plans
+        ]
         best = sorted(range(len(plans)), key=lambda i: -value[i])[: self.settings.survivors]
         going = [i for i in best if not results[i][1]]  # those not converged yet
         if total > self.first and going:
