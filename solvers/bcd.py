@@ -19,6 +19,7 @@ import torch
 
 from env import Metrics, Plan, Scenario, evaluate_plan
 from policies.reference import cluster_users
+from solvers.agent_space import agent_space_plan
 from solvers.association import candidate_trajectories, matching, roaming_trajectories
 from solvers.convex import BlockStats
 from solvers.links import LinkPlan, link_rates, project_feasible
@@ -43,7 +44,9 @@ class RoundLog:
     surrogate: float  # the surrogate's objective on the true rates of the round's iterate
     fairness_weighted_gbit: float  # the evaluator's Gamma_f
     seconds: float
-    block: str = "bcd"  # bcd (a power and a trajectory step) or refine (solvers.refine)
+    # bcd (a power and a trajectory step), refine (solvers.refine) or agents (a round in the
+    # agents' action space, solvers.agent_space)
+    block: str = "bcd"
     start: int = 0  # the start a refinement round refined: 0 BCD's plan, then the restarts
 
 
@@ -51,11 +54,15 @@ class RoundLog:
 class SolverResult:
     plan: Plan
     metrics: Metrics
+    links: LinkPlan  # the plan as the solver holds it (trajectory, matching, powers)
     initial_name: str
     initial_metrics: Metrics
     rounds: list[RoundLog]
     blocks: dict[str, BlockStats]
     wall_s: float
+    # With --action-space agents, the relaxed plan the agents' one was made from.
+    relaxed_plan: Plan | None = None
+    relaxed_metrics: Metrics | None = None
 
     def stats(self) -> dict:
         compile_s = sum(b.compile_s for b in self.blocks.values())
@@ -71,6 +78,11 @@ class SolverResult:
             "recoveries": sum(b.recoveries for b in self.blocks.values()),
             "failures": sum(b.failures for b in self.blocks.values()),
             "history": [dataclasses.asdict(r) for r in self.rounds],
+            **(
+                {"relaxed_fairness_weighted_gbit": self.relaxed_metrics.fairness_weighted_gbit}
+                if self.relaxed_metrics
+                else {}
+            ),
         }
 
 
@@ -293,13 +305,40 @@ def solve_scenario(
                     not metrics.violations
                     and metrics.fairness_weighted_gbit > best_metrics.fairness_weighted_gbit
                 ):
-                    best_plan, best_metrics = plan, metrics
-    return SolverResult(
+                    best_links, best_plan, best_metrics = links, plan, metrics
+    result = SolverResult(
         best_plan,
         best_metrics,
+        best_links,
         initial_name,
         initial_metrics,
         rounds,
         blocks,
         time.perf_counter() - wall,
     )
+    if settings.action_space == "agents":
+        base = len(rounds)
+
+        def agents_round(k: int, value: float, seconds: float) -> None:
+            log = RoundLog(base + k, math.nan, value, seconds, "agents")
+            rounds.append(log)
+            if progress:
+                progress(log)
+
+        links = agent_space_plan(scenario, best_links, rules, agents_round, deadline)
+        plan, metrics = score(links)
+        if metrics.violations:
+            raise SolverInputError(
+                "--action-space agents: no plan in the agents' action space was found without "
+                "a violation: " + "; ".join(metrics.violations)
+            )
+        result = dataclasses.replace(
+            result,
+            plan=plan,
+            metrics=metrics,
+            links=links,
+            relaxed_plan=best_plan,
+            relaxed_metrics=best_metrics,
+            wall_s=time.perf_counter() - wall,
+        )
+    return result

@@ -4,15 +4,16 @@ blocks with a heuristic association, scored by the env's evaluator.
     python -m solvers.bcd_sca --scenario scenarios/paper.yaml [--seed K] [--out plan.npz]
         [--json] [--association visit|pf|nearest] [--surrogate pf|maxmin|alpha2]
         [--max-rounds N] [--tol X] [--refine-rounds R] [--scheme tapc|tpc|tc|fdma_tac]
-        [--time-limit S] [--restarts N] [--workers K] [--bound]
+        [--time-limit S] [--restarts N] [--workers K] [--action-space relaxed|agents] [--bound]
 
 Each round re-derives the association from the current trajectory, takes one SCA step on the
 powers (`solvers.power`) and one on the trajectory (`solvers.trajectory`), and scores the plan
 with `env.evaluate_plan`. Then `solvers.refine` improves the best plan on Gamma_f itself
 (exact per-slot scheduling against its first-order weights, and a projected gradient on
 trajectories and powers; `--refine-rounds 0` skips it). The plan emitted is the best one by
-the evaluator's Gamma_f, never by a surrogate. Powers are continuous (a relaxation of the b
-levels, as the plan format allows).
+the evaluator's Gamma_f, never by a surrogate. Powers are continuous and steps any length up
+to V tau (a relaxation of the agents' b levels and compass moves, as the plan format allows);
+`--action-space agents` turns that plan into one the agents could play (`solvers.agent_space`).
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ import sys
 from collections.abc import Sequence
 
 from cli import ArgumentParser, add_fields, format_metrics, run_cli
-from solvers.settings import ASSOCIATIONS, SCHEMES, SURROGATES, SolverSettings
+from solvers.settings import ACTION_SPACES, ASSOCIATIONS, SCHEMES, SURROGATES, SolverSettings
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -38,7 +39,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser,
         SolverSettings,
         types={"time_limit": float},
-        choices={"association": ASSOCIATIONS, "surrogate": SURROGATES, "scheme": SCHEMES},
+        choices={
+            "association": ASSOCIATIONS,
+            "surrogate": SURROGATES,
+            "scheme": SCHEMES,
+            "action_space": ACTION_SPACES,
+        },
     )
     parser.add_argument(
         "--bound",
@@ -60,9 +66,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         scenario = scenario.replace(seed=args.seed)
 
     def progress(log: RoundLog) -> None:
-        refined = log.block == "refine"
-        surrogate = "" if refined else f"surrogate {log.surrogate:.4f}  "
-        block = f"refine, start {log.start}" if refined else log.block
+        surrogate = "" if log.block != "bcd" else f"surrogate {log.surrogate:.4f}  "
+        block = f"refine, start {log.start}" if log.block == "refine" else log.block
         print(
             f"round {log.round} ({block}): {surrogate}"
             f"Gamma_f {log.fairness_weighted_gbit:.3f} Gbit  {log.seconds:.2f} s",
@@ -97,6 +102,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         f"(cvxpy compile {s['compile_s']:.2f} s, Clarabel {s['clarabel_s']:.2f} s), "
         f"start '{s['initial']}' at {s['initial_fairness_weighted_gbit']:.3f} Gbit"
     )
+    if "relaxed_fairness_weighted_gbit" in s:
+        print(
+            f"in the agents' action space, from the relaxed plan's "
+            f"{s['relaxed_fairness_weighted_gbit']:.3f} Gbit"
+        )
     for name, b in s["blocks"].items():
         print(
             f"  {name:10s} {b['solves']} solves, {b['wall_s']:.2f} s, statuses {b['statuses']}, "

@@ -11,6 +11,9 @@ from env.schemes import Scheme
 ASSOCIATIONS = ("visit", "pf", "nearest")
 SCHEMES = Scheme.names()
 SURROGATES = ("pf", "maxmin", "alpha2")
+# Where the plan lives: the relaxation (any step up to V tau, any power in [0, Pmax]) or the
+# agents' own actions (compass moves of V tau, the b power levels; solvers.agent_space).
+ACTION_SPACES = ("relaxed", "agents")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -45,6 +48,10 @@ class SolverSettings:
     (0 = every start refined to the end)"""
     survivors: int = 2
     """starts refined past `prune_rounds`: the best by Gamma_f"""
+    action_space: str = "relaxed"
+    """relaxed (any step up to V tau, any power) or agents (the relaxed plan projected onto
+    the agents' compass moves of V tau and b power levels, then refined there:
+    solvers.agent_space)"""
 
     @property
     def processes(self) -> int:
@@ -57,6 +64,11 @@ class SolverSettings:
             raise ValueError(
                 f"--association: unknown value {self.association!r}; "
                 f"allowed: {', '.join(ASSOCIATIONS)}"
+            )
+        if self.action_space not in ACTION_SPACES:
+            raise ValueError(
+                f"--action-space: unknown value {self.action_space!r}; "
+                f"allowed: {', '.join(ACTION_SPACES)}"
             )
         if self.surrogate not in SURROGATES:
             raise ValueError(
