@@ -173,6 +173,7 @@ def add_fields(
     types: dict[str, type] | None = None,
     choices: dict[str, Sequence[str]] | None = None,
     defaults_in_help: bool = False,
+    exclude: Sequence[str] = (),
 ) -> None:
     """One flag per field of the config dataclass `kind` (`--prefix-field-name`), its help the
     field's docstring; a bool is `--x/--no-x`. `types` gives the type of a field whose default
@@ -181,6 +182,8 @@ def add_fields(
     `argument_default=SUPPRESS`) and the help states it instead."""
     helps = field_help(kind)
     for field in dataclasses.fields(kind):
+        if field.name in exclude:
+            continue
         default = field.default
         options: dict = {"dest": field.name, "help": helps.get(field.name, "")}
         if default is dataclasses.MISSING:

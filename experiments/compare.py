@@ -15,7 +15,9 @@ checkpoint shipped in `checkpoints/` (other schemes, full sensing, the paper met
 or MODULE:FACTORY) and `--plans NAME=DIR` a centralized method's plans, one
 `plan_seed<K>.npz` per seed (docs/usage.md). Every plan is scored by `env.evaluate_plan`. The
 table reports, per method, the mean and spread over seeds of Gamma_f, total throughput and
-Jain index, the gap to the solver (1 - Gamma_f / Gamma_f of BCD/SCA) and to the certified
+Jain index, the gap to the solver (1 - Gamma_f / Gamma_f of BCD/SCA), to the solver's plan made
+playable by the agents (`bcd_sca_agents`: compass moves of V tau and the b power levels,
+`solvers.agent_space`; the price of deciding apart alone) and to the certified
 upper bound, the solver's wall time per scenario with its process count and CPU time, and
 every distributed policy's decision latency per agent and per slot (`policies.play`), with how
 many team slots the CPU time of one solve buys.
@@ -74,11 +76,17 @@ def main(argv: Sequence[str] | None = None) -> int:
         prefix="solver-",
         types={"time_limit": float},
         choices={"association": ASSOCIATIONS, "surrogate": SURROGATES, "scheme": SCHEMES},
+        # Both references are always made: the relaxed plan and the agents' plan from it.
+        exclude=("action_space",),
     )
     args = parser.parse_args(argv)
     seeds = parse_seeds(args.seeds)
     solver_settings = SolverSettings(
-        **{f.name: getattr(args, f.name) for f in dataclasses.fields(SolverSettings)}
+        **{
+            f.name: getattr(args, f.name)
+            for f in dataclasses.fields(SolverSettings)
+            if f.name != "action_space"
+        }
     )
     # Imported after parsing: --help and argument errors answer without loading torch.
     from env import load_scenario
@@ -86,6 +94,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         RULE,
         RULE_FULL,
         SOLVER,
+        SOLVER_AGENTS,
         format_table,
         run_comparison,
         shipped_checkpoints,
@@ -114,7 +123,13 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     references = ["hover_centres", "hover_start", RULE, RULE_FULL]
     own_policies, own_plans = policy_specs(args.policy), plan_specs(args.plans)
-    methods = [SOLVER, *references, *checkpoints, *(n for n, _ in own_policies + own_plans)]
+    methods = [
+        SOLVER,
+        SOLVER_AGENTS,
+        *references,
+        *checkpoints,
+        *(n for n, _ in own_policies + own_plans),
+    ]
     taken = sorted({m for m in methods if methods.count(m) > 1})
     if taken:
         raise ValueError(f"--policy/--plans: the row name {taken[0]!r} is taken; name it NAME=")

@@ -23,11 +23,16 @@ from marl.policy import members_of
 from policies.local_rule import LocalRulePolicy
 from policies.play import decision_latency
 from policies.reference import hover_at_centres_plan, hover_at_start_plan
+from solvers.agent_space import agent_space_plan
 from solvers.bcd import solve_scenario
 from solvers.bound import upper_bound_gbit
+from solvers.schemes import rules_of
 from solvers.settings import SolverSettings
 
 SOLVER = "bcd_sca"
+# The solver's plan made playable by the agents (solvers.agent_space): the same-action-space
+# reference, so that a gap to it is the price of deciding apart alone.
+SOLVER_AGENTS = "bcd_sca_agents"
 RULE = "local_rule"
 RULE_FULL = "local_rule_full_sensing"
 COLUMNS = (
@@ -35,6 +40,7 @@ COLUMNS = (
     "total_gbit",
     "final_jain",
     "gap_to_solver",
+    "gap_to_agents",
     "gap_to_bound",
 )
 
@@ -54,6 +60,8 @@ class Comparison:
     """per seed, the CPU seconds of the solve: this process and its worker processes"""
     solver_processes: int = 1
     """processes the solver keeps busy at once (`SolverSettings.processes`)"""
+    agents_wall_s: dict[int, float] = dataclasses.field(default_factory=dict)
+    """per seed, the seconds that made the agents' plan from the solver's (one process)"""
 
 
 def _stats(values: list[float]) -> dict[str, float]:
@@ -106,11 +114,14 @@ def run_comparison(
     reference plans, the local rule, the `checkpoints`, a user's distributed `policies`
     (`policies.interface`) and a user's own `plans` (name -> seed -> plan)."""
     seeds = list(seeds)
-    settings = solver_settings or SolverSettings()
+    # The relaxed solve is the reference; the agents' plan is made from it here, timed apart.
+    settings = dataclasses.replace(solver_settings or SolverSettings(), action_space="relaxed")
+    rules = rules_of(settings.scheme)
     played: dict[str, dict[int, Plan]] = {}
     metrics: dict[str, dict[int, Metrics]] = {}
     solver_wall: dict[int, float] = {}
     solver_cpu: dict[int, float] = {}
+    agents_wall: dict[int, float] = {}
     bounds: dict[int, float] = {}
 
     def record(method: str, seed: int, plan: Plan, m: Metrics) -> None:
@@ -125,6 +136,11 @@ def run_comparison(
         solver_wall[seed] = result.wall_s
         bounds[seed] = upper_bound_gbit(sc)
         record(SOLVER, seed, result.plan, result.metrics)
+        start = time.perf_counter()
+        links = agent_space_plan(sc, result.links, rules)
+        agents = rules.plan(sc, links, *sc.layout())
+        agents_wall[seed] = time.perf_counter() - start
+        record(SOLVER_AGENTS, seed, agents, evaluate_plan(sc, agents))
         for name, make in (
             ("hover_centres", hover_at_centres_plan),
             ("hover_start", hover_at_start_plan),
@@ -136,7 +152,9 @@ def run_comparison(
         progress(
             f"seed {seed}: BCD/SCA {result.metrics.fairness_weighted_gbit:.1f} Gbit in "
             f"{result.wall_s:.2f} s on {processes(settings.processes)}, {solver_cpu[seed]:.1f} "
-            f"CPU s (bound {bounds[seed]:.1f})"
+            f"CPU s (bound {bounds[seed]:.1f}); in the agents' action space "
+            f"{metrics[SOLVER_AGENTS][seed].fairness_weighted_gbit:.1f} Gbit "
+            f"({agents_wall[seed]:.1f} s more)"
         )
     # The local rule under the scenario's sensing and seeing every entity (observation only:
     # physics and scoring stay the scenario's): its price of partial observation.
@@ -177,6 +195,7 @@ def run_comparison(
         for seed in seeds:
             m = per_seed[seed]
             reference = metrics[SOLVER][seed].fairness_weighted_gbit
+            same_space = metrics[SOLVER_AGENTS][seed].fairness_weighted_gbit
             rows.append(
                 {
                     "method": method,
@@ -185,6 +204,7 @@ def run_comparison(
                     "total_gbit": m.total_gbit,
                     "final_jain": m.final_jain,
                     "gap_to_solver": 1.0 - m.fairness_weighted_gbit / reference,
+                    "gap_to_agents": 1.0 - m.fairness_weighted_gbit / same_space,
                     "gap_to_bound": 1.0 - m.fairness_weighted_gbit / bounds[seed],
                     "violations": len(m.violations),
                     "collisions": m.collisions,
@@ -201,6 +221,7 @@ def run_comparison(
         training,
         solver_cpu_s=solver_cpu,
         solver_processes=settings.processes,
+        agents_wall_s=agents_wall,
     )
     comparison.summary = summarize(comparison)
     return comparison
@@ -217,6 +238,8 @@ def summarize(c: Comparison) -> dict[str, dict]:
             entry["solver_wall_s"] = _stats(list(c.solver_wall_s.values()))
             entry["solver_cpu_s"] = _stats(list(c.solver_cpu_s.values()))
             entry["solver_processes"] = c.solver_processes
+        if method == SOLVER_AGENTS:
+            entry["agents_wall_s"] = _stats(list(c.agents_wall_s.values()))
         if method in c.latency:
             lat = c.latency[method]
             entry["agent_latency_us"] = lat["agent_us"]
@@ -234,13 +257,15 @@ def format_table(c: Comparison) -> str:
     width = max(32, *(len(m) for m in c.summary))
     head = (
         f"{'method':{width}s} {'Gamma_f Gbit':>16s} {'total Gbit':>11s} {'Jain':>6s} "
-        f"{'gap solver':>11s} {'gap bound':>10s} {'time per decision':>24s}"
+        f"{'gap solver':>11s} {'gap agents':>11s} {'gap bound':>10s} {'time per decision':>24s}"
     )
     lines = [head, "-" * len(head)]
     for method, e in c.summary.items():
         g = e["fairness_weighted_gbit"]
         if method == SOLVER:
             timing = f"{e['solver_wall_s']['mean']:.2f} s x {e['solver_processes']} proc / episode"
+        elif method == SOLVER_AGENTS:
+            timing = f"+{e['agents_wall_s']['mean']:.2f} s x 1 proc / episode"
         elif "slot_latency_us" in e:
             timing = f"{e['slot_latency_us']:.0f} us / slot"
         else:
@@ -249,6 +274,7 @@ def format_table(c: Comparison) -> str:
             f"{method:{width}s} {g['mean']:8.1f} +- {g['std']:5.1f} "
             f"{e['total_gbit']['mean']:11.1f} "
             f"{e['final_jain']['mean']:6.3f} {100 * e['gap_to_solver']['mean']:10.1f}% "
+            f"{100 * e['gap_to_agents']['mean']:10.1f}% "
             f"{100 * e['gap_to_bound']['mean']:9.1f}% {timing:>24s}"
         )
     solver = c.summary[SOLVER]
@@ -352,5 +378,6 @@ def to_json(c: Comparison) -> dict:
         "solver_wall_s": c.solver_wall_s,
         "solver_cpu_s": c.solver_cpu_s,
         "solver_processes": c.solver_processes,
+        "agents_wall_s": c.agents_wall_s,
         "latency_us": c.latency,
     }

@@ -22,6 +22,7 @@ def label(method: str) -> str:
     """A readable name for a method of the comparison (its internal name otherwise)."""
     fixed = {
         "bcd_sca": "BCD/SCA (centralized)",
+        "bcd_sca_agents": "BCD/SCA in the agents' actions",
         "hover_centres": "hover at k-means centres",
         "hover_start": "hover at the starts",
         "local_rule": "local rule",
@@ -114,24 +115,25 @@ def plot_association_power(plans: dict[str, Plan], p_max: float, path: str | Pat
 
 
 def plot_gaps(summary: dict[str, dict], path: str | Path, seeds: str = "") -> Path:
-    """Per method, the mean gap of its Gamma_f to the solver's and to the certified bound, with
-    the spread over seeds; best first."""
+    """Per method, the mean gap of its Gamma_f to the solver's, to the solver's plan in the
+    agents' action space and to the certified bound, with the spread over seeds; best first."""
     names = sorted(summary, key=lambda n: summary[n]["gap_to_solver"]["mean"])
     y = np.arange(len(names))
     fig, ax = plt.subplots(figsize=(7.5, 0.42 * len(names) + 2.0))
     for offset, key, text in (
-        (-0.2, "gap_to_solver", "gap to BCD/SCA"),
-        (0.2, "gap_to_bound", "gap to the certified upper bound"),
+        (-0.27, "gap_to_solver", "gap to BCD/SCA"),
+        (0.0, "gap_to_agents", "gap to BCD/SCA in the agents' actions"),
+        (0.27, "gap_to_bound", "gap to the certified upper bound"),
     ):
         means = [100 * summary[n][key]["mean"] for n in names]
         stds = [100 * summary[n][key]["std"] for n in names]
-        ax.barh(y + offset, means, 0.4, xerr=stds, capsize=3, label=text)
+        ax.barh(y + offset, means, 0.27, xerr=stds, capsize=3, label=text)
     ax.axvline(0, color="k", lw=0.8)
     ax.set_yticks(y, [label(n) for n in names])
     ax.invert_yaxis()
     ax.set_xlabel("1 - Gamma_f / reference (%)")
     ax.set_title("Gap to the centralized plan" + (f", {seeds}" if seeds else ""))
-    ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=2)
+    ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=1)
     fig.tight_layout()
     return _save(fig, path)
 

@@ -19,6 +19,7 @@ from experiments.comparison import (
     RULE,
     RULE_FULL,
     SOLVER,
+    SOLVER_AGENTS,
     run_comparison,
     write_outputs,
 )
@@ -71,7 +72,7 @@ def test_compare_cli_on_tiny_with_two_seeds(tiny_checkpoint, tiny, tmp_path):
     report = json.loads(proc.stdout)
     summary = report["summary"]
     methods = {SOLVER, RULE, RULE_FULL, "hc_qmix_tapc_tiny", "hover_centres", "hover_start"}
-    methods |= {"greedy", "mine"}
+    methods |= {"greedy", "mine", SOLVER_AGENTS}
     assert set(summary) == methods
     for method in methods:
         for col in COLUMNS:
@@ -81,6 +82,14 @@ def test_compare_cli_on_tiny_with_two_seeds(tiny_checkpoint, tiny, tmp_path):
     assert summary[SOLVER]["solver_wall_s"]["mean"] > 0
     assert summary[SOLVER]["solver_cpu_s"]["mean"] > 0
     assert summary[SOLVER]["solver_processes"] == 1  # no restarts: no worker pool
+    # The same-action-space reference: a plan the agents could play, its own gap column.
+    assert summary[SOLVER_AGENTS]["gap_to_agents"]["max"] == 0.0
+    assert summary[SOLVER_AGENTS]["agents_wall_s"]["mean"] > 0
+    assert summary[SOLVER_AGENTS]["plans_with_violations"] == 0
+    rows = {(r["method"], r["seed"]): r for r in report["rows"]}
+    for (_, seed), row in rows.items():
+        agents = rows[(SOLVER_AGENTS, seed)]["fairness_weighted_gbit"]
+        assert row["gap_to_agents"] == pytest.approx(1 - row["fairness_weighted_gbit"] / agents)
     for distributed in ("hc_qmix_tapc_tiny", RULE, RULE_FULL, "greedy"):
         entry = summary[distributed]
         assert 0 < entry["agent_latency_us"] <= entry["slot_latency_us"]
@@ -210,7 +219,7 @@ def test_a_policy_of_another_scenario_says_what_to_do_and_no_marl_runs_without_o
     proc = run_module("experiments.compare", *args, "--no-marl", "--json")
     assert proc.returncode == 0, proc.stderr
     assert set(json.loads(proc.stdout)["summary"]) == {
-        SOLVER, RULE, RULE_FULL, "hover_centres", "hover_start"
+        SOLVER, SOLVER_AGENTS, RULE, RULE_FULL, "hover_centres", "hover_start"
     }  # fmt: skip
 
 

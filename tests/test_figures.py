@@ -37,7 +37,8 @@ def test_trajectories_explain_their_markers(tiny, drawn, tmp_path):
 def test_gaps_and_timing_use_readable_names_and_a_log_time_axis(drawn, tmp_path):
     gap = {"mean": 0.2, "std": 0.01, "min": 0.1, "max": 0.3}
     methods = ["bcd_sca", "local_rule", "hc_qmix_tapc_paper_fc", "hc_qmix_fdma_tac_paper"]
-    summary = {m: {"gap_to_solver": gap, "gap_to_bound": gap} for m in methods}
+    keys = ("gap_to_solver", "gap_to_agents", "gap_to_bound")
+    summary = {m: dict.fromkeys(keys, gap) for m in methods}
     figures.plot_gaps(summary, tmp_path / "g.png", "seeds 0-9")
     latency = {"agent_us": 14.0, "team_slot_us": 130.0}
     figures.plot_timing(0.9, {m: latency for m in methods[2:]}, tmp_path / "t.png")
