@@ -76,8 +76,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         prefix="solver-",
         types={"time_limit": float},
         choices={"association": ASSOCIATIONS, "surrogate": SURROGATES, "scheme": SCHEMES},
-        # Both references are always made: the relaxed plan and the agents' plan from it.
-        exclude=("action_space",),
+        # The references are Gamma_f's, and both are always made: the relaxed plan and the
+        # agents' plan from it.
+        exclude=("action_space", "objective"),
     )
     args = parser.parse_args(argv)
     seeds = parse_seeds(args.seeds)
@@ -85,7 +86,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         **{
             f.name: getattr(args, f.name)
             for f in dataclasses.fields(SolverSettings)
-            if f.name != "action_space"
+            if f.name not in ("action_space", "objective")
         }
     )
     # Imported after parsing: --help and argument errors answer without loading torch.

@@ -125,7 +125,7 @@ class AgentSpaceRefiner:
         self, scenario: Scenario, uav_start: np.ndarray, users: np.ndarray, rules: SchemeRules
     ) -> None:
         self.s, self.start, self.users, self.rules = scenario, uav_start, users, rules
-        self.objective = Objective(scenario, users, uav_start, rules.spectrum)
+        self.objective = Objective(scenario, users, uav_start, rules.spectrum, rules.objective)
         self.lattices = [Lattice(q, scenario.step_length, scenario.area) for q in uav_start]
         self.levels = level_values(scenario)
 

@@ -42,7 +42,7 @@ class SolverInputError(ValueError):
 class RoundLog:
     round: int
     surrogate: float  # the surrogate's objective on the true rates of the round's iterate
-    fairness_weighted_gbit: float  # the evaluator's Gamma_f
+    fairness_weighted_gbit: float  # the evaluator's Gamma_f (its total under sum_rate)
     seconds: float
     # bcd (a power and a trajectory step), refine (solvers.refine) or agents (a round in the
     # agents' action space, solvers.agent_space)
@@ -221,7 +221,7 @@ def solve_scenario(
     uav_start, users = scenario.layout()
     owner = cluster_users(scenario, uav_start, users)
     blocks = {"power": BlockStats(), "trajectory": BlockStats()}
-    rules = rules_of(settings.scheme)
+    rules = rules_of(settings.scheme, settings.objective)
 
     def score(links: LinkPlan) -> tuple[Plan, Metrics]:
         plan = rules.plan(scenario, links, uav_start, users)
@@ -236,8 +236,8 @@ def solve_scenario(
         plan, metrics = score(links)
         if metrics.violations:
             continue
-        if best is None or metrics.fairness_weighted_gbit > best[0]:
-            best = (metrics.fairness_weighted_gbit, name, links, plan, metrics)
+        if best is None or rules.score(metrics) > best[0]:
+            best = (rules.score(metrics), name, links, plan, metrics)
     if best is None:
         raise SolverInputError(
             "no feasible initial trajectory: every candidate (hover at centres, cycles over "
@@ -271,14 +271,11 @@ def solve_scenario(
             links = rules.rematch(scenario, links, users)
             plan, metrics = score(links)
             value = surrogate_value(scenario, links, users, settings.surrogate)
-            log = RoundLog(k, value, metrics.fairness_weighted_gbit, time.perf_counter() - start)
+            log = RoundLog(k, value, rules.score(metrics), time.perf_counter() - start)
             rounds.append(log)
             if progress:
                 progress(log)
-            if (
-                not metrics.violations
-                and metrics.fairness_weighted_gbit > best_metrics.fairness_weighted_gbit
-            ):
+            if not metrics.violations and rules.score(metrics) > rules.score(best_metrics):
                 best_links, best_plan, best_metrics = links.copy(), plan, metrics
             scale = max(abs(previous), 1e-12) if np.isfinite(previous) else 1.0
             if np.isfinite(previous) and (value - previous) / scale < settings.tol:
@@ -301,10 +298,7 @@ def solve_scenario(
 
             for links in refiner.finish(best_links, refined):
                 plan, metrics = score(links)
-                if (
-                    not metrics.violations
-                    and metrics.fairness_weighted_gbit > best_metrics.fairness_weighted_gbit
-                ):
+                if not metrics.violations and rules.score(metrics) > rules.score(best_metrics):
                     best_links, best_plan, best_metrics = links, plan, metrics
     result = SolverResult(
         best_plan,

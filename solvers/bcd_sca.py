@@ -4,7 +4,8 @@ blocks with a heuristic association, scored by the env's evaluator.
     python -m solvers.bcd_sca --scenario scenarios/paper.yaml [--seed K] [--out plan.npz]
         [--json] [--association visit|pf|nearest] [--surrogate pf|maxmin|alpha2]
         [--max-rounds N] [--tol X] [--refine-rounds R] [--scheme tapc|tpc|tc|fdma_tac]
-        [--time-limit S] [--restarts N] [--workers K] [--action-space relaxed|agents] [--bound]
+        [--time-limit S] [--restarts N] [--workers K] [--objective gamma_f|sum_rate]
+        [--action-space relaxed|agents] [--bound]
 
 Each round re-derives the association from the current trajectory, takes one SCA step on the
 powers (`solvers.power`) and one on the trajectory (`solvers.trajectory`), and scores the plan
@@ -24,7 +25,14 @@ import sys
 from collections.abc import Sequence
 
 from cli import ArgumentParser, add_fields, format_metrics, run_cli
-from solvers.settings import ACTION_SPACES, ASSOCIATIONS, SCHEMES, SURROGATES, SolverSettings
+from solvers.settings import (
+    ACTION_SPACES,
+    ASSOCIATIONS,
+    OBJECTIVES,
+    SCHEMES,
+    SURROGATES,
+    SolverSettings,
+)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -44,6 +52,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             "surrogate": SURROGATES,
             "scheme": SCHEMES,
             "action_space": ACTION_SPACES,
+            "objective": OBJECTIVES,
         },
     )
     parser.add_argument(
@@ -65,12 +74,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.seed is not None:
         scenario = scenario.replace(seed=args.seed)
 
+    label = "total" if settings.objective == "sum_rate" else "Gamma_f"
+
     def progress(log: RoundLog) -> None:
         surrogate = "" if log.block != "bcd" else f"surrogate {log.surrogate:.4f}  "
         block = f"refine, start {log.start}" if log.block == "refine" else log.block
         print(
             f"round {log.round} ({block}): {surrogate}"
-            f"Gamma_f {log.fairness_weighted_gbit:.3f} Gbit  {log.seconds:.2f} s",
+            f"{label} {log.fairness_weighted_gbit:.3f} Gbit  {log.seconds:.2f} s",
             file=sys.stderr,
             flush=True,
         )

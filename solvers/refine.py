@@ -64,9 +64,15 @@ class Objective:
     """Gamma_f (bit) of a link plan as a differentiable torch function (float64)."""
 
     def __init__(
-        self, scenario: Scenario, users: np.ndarray, uav_start: np.ndarray, spectrum: str
+        self,
+        scenario: Scenario,
+        users: np.ndarray,
+        uav_start: np.ndarray,
+        spectrum: str,
+        objective: str = "gamma_f",
     ) -> None:
         self.s = scenario
+        self.fairness = objective == "gamma_f"  # else the sum rate (`SchemeRules.objective`)
         self.rate = physics.fdma_rate if spectrum == "fdma" else physics.shannon_rate
         self.users = torch.as_tensor(users, dtype=torch.float64)
         self.start = torch.as_tensor(uav_start, dtype=torch.float64)
@@ -101,6 +107,9 @@ class Objective:
         return self.rate(gain, mask, user_power, s.noise_power, s.bandwidth)
 
     def value(self, rates: torch.Tensor) -> torch.Tensor:
+        """Gamma_f (eq. (9)) of rates [T,M] in bit, or the total throughput under sum_rate."""
+        if not self.fairness:
+            return rates.sum() * self.s.slot
         return physics.fairness_weighted_throughput(rates.unsqueeze(0), self.s.slot)[0]
 
     def collision_penalty(self, xy: torch.Tensor) -> torch.Tensor:
@@ -129,9 +138,10 @@ def _project_steps(steps: torch.Tensor, limit: float) -> None:
 def exact_value(
     scenario: Scenario, links: LinkPlan, uav_start, users, rules: SchemeRules
 ) -> tuple[float, bool]:
-    """(Gamma_f in Gbit by the evaluator, feasible) of the scheme's plan of `links`."""
+    """(the evaluator's Gamma_f in Gbit, or its total throughput under the sum_rate objective;
+    feasible) of the scheme's plan of `links`."""
     metrics = evaluate_plan(scenario, rules.plan(scenario, links, uav_start, users))
-    return metrics.fairness_weighted_gbit, not metrics.violations
+    return rules.score(metrics), not metrics.violations
 
 
 def gradient_block(
@@ -147,7 +157,7 @@ def gradient_block(
     """Adam on the steps (and the powers where the scheme frees them) for Gamma_f with the
     matching fixed; the best feasible iterate (re-matched where the association is fixed)."""
     links = rules.normalize(links)
-    objective = Objective(scenario, users, uav_start, rules.spectrum)
+    objective = Objective(scenario, users, uav_start, rules.spectrum, rules.objective)
     limit = scenario.step_length * (1 - 1e-9)
     steps = torch.tensor(_steps_of(links.uav_xy, uav_start), requires_grad=True)
     _project_steps(steps, limit)
@@ -216,7 +226,7 @@ def schedule_block(
     where the exact Gamma_f improves. Under a fixed association there is nothing to choose."""
     if not rules.free_association:
         return links
-    objective = Objective(scenario, users, uav_start, rules.spectrum)
+    objective = Objective(scenario, users, uav_start, rules.spectrum, rules.objective)
     xy = torch.as_tensor(links.uav_xy)
     served = torch.as_tensor(links.served)
     power = torch.as_tensor(links.power)

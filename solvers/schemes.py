@@ -24,6 +24,13 @@ from solvers.links import LinkPlan
 @dataclasses.dataclass(frozen=True)
 class SchemeRules:
     scheme: Scheme
+    objective: str = "gamma_f"  # solvers.settings.OBJECTIVES
+
+    def score(self, metrics) -> float:
+        """The evaluator's value of a plan under the objective (Gbit)."""
+        if self.objective == "sum_rate":
+            return metrics.total_gbit
+        return metrics.fairness_weighted_gbit
 
     @property
     def spectrum(self) -> str:
@@ -66,5 +73,5 @@ class SchemeRules:
         return Plan(uav_start, users, links.uav_xy, association, power, spectrum=self.spectrum)
 
 
-def rules_of(scheme: Scheme | str) -> SchemeRules:
-    return SchemeRules(Scheme.parse(scheme))
+def rules_of(scheme: Scheme | str, objective: str = "gamma_f") -> SchemeRules:
+    return SchemeRules(Scheme.parse(scheme), objective)

@@ -14,6 +14,9 @@ SURROGATES = ("pf", "maxmin", "alpha2")
 # Where the plan lives: the relaxation (any step up to V tau, any power in [0, Pmax]) or the
 # agents' own actions (compass moves of V tau, the b power levels; solvers.agent_space).
 ACTION_SPACES = ("relaxed", "agents")
+# What a plan maximizes: Gamma_f (eq. (9)), or the total throughput (the sum rate: eq. (9)
+# without the Jain weights, how close a plan comes to the certified bound's sum-rate side).
+OBJECTIVES = ("gamma_f", "sum_rate")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -48,6 +51,9 @@ class SolverSettings:
     (0 = every start refined to the end)"""
     survivors: int = 2
     """starts refined past `prune_rounds`: the best by Gamma_f"""
+    objective: str = "gamma_f"
+    """gamma_f (eq. (9)) or sum_rate (the total throughput, Jain's index left out: how close a
+    plan comes to the certified bound's sum-rate side)"""
     action_space: str = "relaxed"
     """relaxed (any step up to V tau, any power) or agents (the relaxed plan projected onto
     the agents' compass moves of V tau and b power levels, then refined there:
@@ -64,6 +70,10 @@ class SolverSettings:
             raise ValueError(
                 f"--association: unknown value {self.association!r}; "
                 f"allowed: {', '.join(ASSOCIATIONS)}"
+            )
+        if self.objective not in OBJECTIVES:
+            raise ValueError(
+                f"--objective: unknown value {self.objective!r}; allowed: {', '.join(OBJECTIVES)}"
             )
         if self.action_space not in ACTION_SPACES:
             raise ValueError(

@@ -129,7 +129,7 @@ def test_action_space_violations_name_the_step_and_the_power(tiny, agents_result
     assert any(f.startswith("slot 6: GU 1 transmits") and "levels" in f for f in found)
 
 
-def test_the_command_line_plans_in_the_agents_space_and_refuses_an_unknown_one(tmp_path):
+def test_the_command_line_plans_in_the_agents_space(tmp_path):
     out = tmp_path / "plan.npz"
     proc = run_module(
         "solvers.bcd_sca",
@@ -147,5 +147,3 @@ def test_the_command_line_plans_in_the_agents_space_and_refuses_an_unknown_one(t
     assert proc.returncode == 0, proc.stderr
     assert "in the agents' action space, from the relaxed plan's" in proc.stdout
     assert "(agents): Gamma_f" in proc.stderr
-    proc = run_module("solvers.bcd_sca", "--scenario", "scenarios/tiny.yaml", "--action-space", "x")
-    assert proc.returncode == 2 and "--action-space" in proc.stderr

@@ -122,6 +122,25 @@ def test_solver_plan_is_feasible_beats_hovering_and_stays_below_the_bound(tiny, 
     assert result.metrics.fairness_weighted_gbit >= result.initial_metrics.fairness_weighted_gbit
 
 
+def test_the_sum_rate_objective_carries_more_than_gamma_f_and_stays_below_the_bound(tiny):
+    """The bound bounds the total throughput first: the plan that maximizes exactly that is
+    its sternest test, and carries more than the Gamma_f plan at a lower Gamma_f."""
+    settings = {"restarts": 0, "workers": 1}
+    fair = solve_scenario(tiny, SolverSettings(**settings)).metrics
+    total = solve_scenario(tiny, SolverSettings(objective="sum_rate", **settings)).metrics
+    assert total.feasible and total.total_gbit > fair.total_gbit
+    assert total.fairness_weighted_gbit < fair.fairness_weighted_gbit
+    assert total.total_gbit <= upper_bound_gbit(tiny)
+
+
+@pytest.mark.parametrize("flag", ["--objective", "--action-space"])
+def test_an_unknown_objective_or_action_space_is_named_on_one_line(flag):
+    proc = run_cli("--scenario", "scenarios/tiny.yaml", flag, "x")
+    assert proc.returncode == 2 and flag in proc.stderr and "invalid choice" in proc.stderr
+    with pytest.raises(ValueError, match=flag):
+        SolverSettings(**{flag[2:].replace("-", "_"): "x"})
+
+
 def random_plan_values(scenario, scheme: str, episodes: int = 8) -> list[float]:
     """Gamma_f (Gbit) of `episodes` plans of uniformly random actions on the scenario's layout."""
     env = UplinkEnv(scenario, num_envs=episodes, scheme=scheme)
