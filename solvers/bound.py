@@ -20,10 +20,11 @@ most V tau per slot from its start q_u^0), with powers p in [0, Pmax]^S. Two bou
    of [0, Pmax]^S and over every S bounds S_t in every slot.
 
 The bound is tau sum_t min(bound 1, bound 2). It holds for every feasible plan of the
-scenario, MARL or solver, whatever its association. The second bound enumerates every set S
-of at most U GUs and `POWER_BOXES`^|S| boxes per set; where that is more than
-`MAX_BOXES` per slot it is skipped and the interference-free bound alone is used (the result
-says which).
+scenario, MARL or solver, whatever its association. The second bound enumerates the sets S of
+at most q GUs and `POWER_BOXES`^|S| boxes per set, q the largest size within `MAX_BOXES`
+(set, box) pairs; a larger served set is bounded through its q-subsets
+(`interference_slot_bound`), and where not even pairs fit the interference-free bound alone
+is used (the result says which).
 """
 
 from __future__ import annotations
@@ -40,14 +41,16 @@ from env import Scenario, physics
 POWER_BOXES = 12  # intervals per GU power in [0, Pmax] (`power_edges`)
 BOX_RATIO = math.sqrt(2.0)  # hi / lo of every box but the lowest
 DISTANCE_INTERVALS = 96  # intervals of d_m on [d_min, area * sqrt(2)], then [.., inf)
-MAX_BOXES = 200_000  # (set, box) pairs per slot at most for the interference bound
+MAX_BOXES = 1_000_000  # (set, box) pairs per slot at most for the interference bound
+CHUNK = 4_000_000  # (set, box, interval) triples evaluated at once (memory, not results)
 
 
 @dataclasses.dataclass(frozen=True)
 class Bound:
     gbit: float
-    # "interference" (both bounds, per slot the smaller), "interference-free" (bound 1 alone) or
-    # "fdma" (bound 1 on the UAVs' own bands)
+    # "interference" (both bounds, per slot the smaller), "interference, sets of q" (bound 2
+    # from served sets of at most q GUs, `interference_slot_bound`), "interference-free"
+    # (bound 1 alone) or "fdma" (bound 1 on the UAVs' own bands)
     kind: str
 
 
@@ -81,46 +84,89 @@ def power_edges() -> np.ndarray:
     return np.concatenate([[0.0], BOX_RATIO ** -np.arange(POWER_BOXES - 1, -1, -1.0)])
 
 
-def _set_bound(scenario: Scenario, d_min: np.ndarray, pair: np.ndarray, members) -> float:
-    """Bound 2 for one set S of GUs (indices `members`), in bit/s: the max over the power boxes
-    of the summed per-GU maxima over the distance intervals."""
-    s = len(members)
+def _set_bounds(scenario: Scenario, d_min: np.ndarray, pair: np.ndarray, sets: np.ndarray):
+    """Bound 2 for each set S of GUs (rows of `sets` [n, s], GU indices), in bit/s [n]: the
+    max over the power boxes of the summed per-GU maxima over the distance intervals."""
+    n, s = sets.shape
     edges = power_edges()
     boxes = np.array(list(itertools.product(range(POWER_BOXES), repeat=s)))  # [nb, s]
     lo, hi = edges[boxes], edges[boxes + 1]
     fractions = np.linspace(0.0, 1.0, DISTANCE_INTERVALS + 1)
-    total = np.zeros(len(boxes))
-    for i, m in enumerate(members):
-        span = max(math.sqrt(2) * scenario.area - d_min[m], 0.0)
-        a = d_min[m] + span * fractions[:-1]  # interval starts [K]
-        b = d_min[m] + span * fractions[1:]
-        signal = hi[:, i, None] * _snr_gain(scenario, a)[None]  # [nb, K]
+    total = np.zeros((n, len(boxes)))
+    for i in range(s):
+        m = sets[:, i]
+        span = np.maximum(math.sqrt(2) * scenario.area - d_min[m], 0.0)[:, None]  # [n, 1]
+        a = d_min[m, None] + span * fractions[:-1]  # interval starts [n, K]
+        b = d_min[m, None] + span * fractions[1:]
+        signal = hi[None, :, i, None] * _snr_gain(scenario, a)[:, None]  # [n, nb, K]
         interference = np.zeros_like(signal)
-        for j, other in enumerate(members):
+        for j in range(s):
             if j != i:
-                interference += lo[:, j, None] * _snr_gain(scenario, b + pair[m, other])[None]
-        inner = (signal / (1.0 + interference)).max(-1)
-        tail = hi[:, i] * _snr_gain(scenario, d_min[m] + span)  # d beyond the last interval
+                far = _snr_gain(scenario, b + pair[m, sets[:, j], None])  # [n, K]
+                interference += lo[None, :, j, None] * far[:, None]
+        inner = (signal / (1.0 + interference)).max(-1)  # [n, nb]
+        tail = hi[None, :, i] * _snr_gain(scenario, d_min[m] + span[:, 0])[:, None]
         total += np.log2(1.0 + np.maximum(inner, tail))
-    return float(total.max()) * scenario.bandwidth
+    return total.max(-1) * scenario.bandwidth
 
 
-def interference_slot_bound(scenario: Scenario) -> float | None:
-    """Bound 2 in bit/s at d_min = 0, which holds in every slot (a positive d_min only removes
-    positions), or None when it would take more than `MAX_BOXES` (set, box) pairs. In the
-    early slots, where the UAVs cannot reach every GU yet, bound 1 is the smaller anyway."""
+def _all_set_bounds(scenario: Scenario, pair: np.ndarray, size: int):
+    """(every set of `size` GUs [n, size], its bound 2 at d_min = 0 [n]), in chunks of about
+    `CHUNK` (set, box, interval) triples."""
+    m = scenario.num_users
+    sets = np.array(list(itertools.combinations(range(m), size)), dtype=np.int64)
+    per_set = POWER_BOXES**size * DISTANCE_INTERVALS
+    step = max(1, CHUNK // per_set)
+    d_min = np.zeros(m)
+    values = [
+        _set_bounds(scenario, d_min, pair, sets[i : i + step]) for i in range(0, len(sets), step)
+    ]
+    return sets, np.concatenate(values)
+
+
+def subset_size(scenario: Scenario) -> int:
+    """q: the largest served-set size whose sets (with all smaller ones) are enumerated whole
+    within `MAX_BOXES` (set, box) pairs; 0 when not even single GUs fit."""
     u, m = scenario.num_uavs, scenario.num_users
-    sizes = range(1, min(u, m) + 1)
-    if sum(math.comb(m, k) * POWER_BOXES**k for k in sizes) > MAX_BOXES:
+    q, pairs = 0, 0
+    for k in range(1, min(u, m) + 1):
+        pairs += math.comb(m, k) * POWER_BOXES**k
+        if pairs > MAX_BOXES:
+            break
+        q = k
+    return q
+
+
+def interference_slot_bound(scenario: Scenario) -> tuple[float, int] | None:
+    """(bound 2 in bit/s at d_min = 0, q), or None when q < 2 (`subset_size`): d_min = 0 holds
+    in every slot (a positive d_min only removes positions), and in the early slots, where the
+    UAVs cannot reach every GU yet, bound 1 is the smaller anyway.
+
+    Sets of at most q GUs are bounded whole (`_set_bound`). A larger served set S, |S| = k,
+    is bounded by its q-subsets: removing interferers only raises a rate, so for every
+    q-subset Q of S the rates in S satisfy sum_{m in Q} r_m <= P(Q), Q's own set bound. Each
+    m of S lies in c = C(k-1, q-1) of them, so c sum_{m in S} r_m <= sum_{Q in S} P(Q)
+    = (1/q) sum_{m in S} sum_{Q in S, Q contains m} P(Q) <= (1/q) sum_{m in S} top_c(m),
+    with top_c(m) the sum of the c largest P(Q) over all q-subsets Q containing m; and that
+    is at most (1/q) times the sum of the k largest top_c(m). With q = min(U, M) every set is
+    bounded whole, the bound of the module docstring."""
+    u, m = scenario.num_uavs, scenario.num_users
+    q, largest = subset_size(scenario), min(u, m)
+    if q < 2:
         return None
     _, users = scenario.layout()
     pair = np.linalg.norm(users[:, None, :] - users[None, :, :], axis=-1)  # [M,M]
-    d_min = np.zeros(m)
-    return max(
-        _set_bound(scenario, d_min, pair, members)
-        for k in sizes
-        for members in itertools.combinations(range(m), k)
-    )
+    best = 0.0
+    for k in range(1, q + 1):
+        subsets, values = _all_set_bounds(scenario, pair, k)
+        best = max(best, float(values.max()))
+    # `subsets` and `values` now hold the q-subsets.
+    ranked = [np.sort(values[(subsets == g).any(-1)])[::-1] for g in range(m)]
+    for k in range(q + 1, largest + 1):
+        c = math.comb(k - 1, q - 1)
+        top = np.sort([r[:c].sum() for r in ranked])[::-1]
+        best = max(best, float(top[:k].sum()) / q / c)
+    return best, q
 
 
 def certified_bound(scenario: Scenario, spectrum: str = "shared") -> Bound:
@@ -133,8 +179,11 @@ def certified_bound(scenario: Scenario, spectrum: str = "shared") -> Bound:
     with_interference = interference_slot_bound(scenario)
     if with_interference is None:
         return Bound(float(free.sum()) * scenario.slot / 1e9, "interference-free")
-    per_slot = np.minimum(free, with_interference)
-    return Bound(float(per_slot.sum()) * scenario.slot / 1e9, "interference")
+    value, q = with_interference
+    per_slot = np.minimum(free, value)
+    whole = q == min(scenario.num_uavs, scenario.num_users)
+    kind = "interference" if whole else f"interference, sets of {q}"
+    return Bound(float(per_slot.sum()) * scenario.slot / 1e9, kind)
 
 
 def upper_bound_gbit(scenario: Scenario) -> float:

@@ -1,6 +1,7 @@
 """The BCD/SCA solver: valid surrogates, monotone blocks, feasible plans, recovery, the bound."""
 
 import json
+import math
 
 import cvxpy as cp
 import numpy as np
@@ -359,6 +360,30 @@ def test_the_bound_is_above_the_best_plan_of_a_fine_grid_with_interference():
     assert bound.kind == "interference"
     free = float(interference_free_slot_bounds(sc).sum()) * sc.slot / 1e9
     assert best <= bound.gbit < free
+
+
+def test_sets_bounded_through_their_subsets_stay_above_the_whole_set_bound(monkeypatch):
+    """Where the sets of U GUs are too many to bound whole, bound 2 bounds them through their
+    q-subsets: a relaxation of the whole-set bound (so never below it, which itself holds
+    above every plan) that still keeps interference (below the interference-free bound)."""
+    import solvers.bound as bound
+
+    sc = load_scenario(ROOT / "scenarios" / "tiny.yaml").replace(
+        num_uavs=3, num_users=5, area=800.0, seed=4
+    )
+    whole = bound.certified_bound(sc)
+    assert whole.kind == "interference" and bound.subset_size(sc) == 3
+    free = float(bound.interference_free_slot_bounds(sc).sum()) * sc.slot / 1e9
+    pairs_budget = math.comb(5, 1) * 12 + math.comb(5, 2) * 12**2
+    for budget, q in ((pairs_budget, 2), (pairs_budget - 1, 1)):
+        monkeypatch.setattr(bound, "MAX_BOXES", budget)
+        assert bound.subset_size(sc) == q
+        relaxed = bound.certified_bound(sc)
+        if q == 2:
+            assert relaxed.kind == "interference, sets of 2"
+            assert whole.gbit <= relaxed.gbit < free
+        else:  # not even pairs: the interference-free bound alone
+            assert relaxed.kind == "interference-free" and relaxed.gbit == pytest.approx(free)
 
 
 @pytest.mark.parametrize("num_uavs, num_users", [(1, 3), (2, 3), (4, 5), (5, 3)])
