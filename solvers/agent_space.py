@@ -107,15 +107,15 @@ def level_values(scenario: Scenario) -> np.ndarray:
     return np.linspace(0.0, 1.0, scenario.power_levels)
 
 
-def gamma_f_weights(objective: Objective, links: LinkPlan) -> tuple[np.ndarray, np.ndarray]:
-    """(rates [T,M], w[t,m] = dGamma_f / dgamma[t,m]) at the plan: what one more bit/s for GU
-    m in slot t is worth, the Jain index included (eq. (9))."""
+def gamma_f_weights(objective: Objective, links: LinkPlan) -> np.ndarray:
+    """w[t,m] = dGamma_f / dgamma[t,m] [T,M] at the plan: what one more bit/s for GU m in slot
+    t is worth, the Jain index included (eq. (9))."""
     rates = objective.rates(
         torch.as_tensor(links.uav_xy), torch.as_tensor(links.served), torch.as_tensor(links.power)
     ).detach()
     rates.requires_grad_(True)
     (weights,) = torch.autograd.grad(objective.value(rates), rates)
-    return rates.detach().numpy(), weights.numpy()
+    return weights.numpy()
 
 
 class AgentSpaceRefiner:
@@ -183,7 +183,7 @@ class AgentSpaceRefiner:
         active = np.nonzero(links.served[:, u] >= 0)[0]
         if not len(active):
             return links
-        _, weights = gamma_f_weights(self.objective, links)
+        weights = gamma_f_weights(self.objective, links)
         b = len(self.levels)
         xy = torch.as_tensor(links.uav_xy[active]).repeat_interleave(b, 0)
         served = torch.as_tensor(links.served[active]).repeat_interleave(b, 0)
@@ -201,7 +201,7 @@ class AgentSpaceRefiner:
         """UAV u's lattice path maximizing the first-order change of Gamma_f with the others
         fixed (module docstring), the others' positions avoided by min_distance; re-matched
         where the scheme fixes the association."""
-        _, weights = gamma_f_weights(self.objective, links)
+        weights = gamma_f_weights(self.objective, links)
         lattice = self.lattices[u]
         own = self._link_rates(links, u, lattice.points)  # [T, cells]
         m = links.served[:, u]
