@@ -42,7 +42,7 @@ POWER_BOXES = 12  # intervals per GU power in [0, Pmax] (`power_edges`)
 BOX_RATIO = math.sqrt(2.0)  # hi / lo of every box but the lowest
 DISTANCE_INTERVALS = 96  # intervals of d_m on [d_min, area * sqrt(2)], then [.., inf)
 MAX_BOXES = 1_000_000  # (set, box) pairs per slot at most for the interference bound
-CHUNK = 4_000_000  # (set, box, interval) triples evaluated at once (memory, not results)
+CHUNK = 1_000_000  # (set, box, interval) triples evaluated at once (memory, not results)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -86,37 +86,43 @@ def power_edges() -> np.ndarray:
 
 def _set_bounds(scenario: Scenario, d_min: np.ndarray, pair: np.ndarray, sets: np.ndarray):
     """Bound 2 for each set S of GUs (rows of `sets` [n, s], GU indices), in bit/s [n]: the
-    max over the power boxes of the summed per-GU maxima over the distance intervals."""
+    max over the power boxes of the summed per-GU maxima over the distance intervals. The
+    boxes are taken in chunks of about `CHUNK` (set, box, interval) triples (memory only)."""
     n, s = sets.shape
     edges = power_edges()
     boxes = np.array(list(itertools.product(range(POWER_BOXES), repeat=s)))  # [nb, s]
-    lo, hi = edges[boxes], edges[boxes + 1]
     fractions = np.linspace(0.0, 1.0, DISTANCE_INTERVALS + 1)
-    total = np.zeros((n, len(boxes)))
-    for i in range(s):
-        m = sets[:, i]
-        span = np.maximum(math.sqrt(2) * scenario.area - d_min[m], 0.0)[:, None]  # [n, 1]
-        a = d_min[m, None] + span * fractions[:-1]  # interval starts [n, K]
-        b = d_min[m, None] + span * fractions[1:]
-        signal = hi[None, :, i, None] * _snr_gain(scenario, a)[:, None]  # [n, nb, K]
-        interference = np.zeros_like(signal)
-        for j in range(s):
-            if j != i:
-                far = _snr_gain(scenario, b + pair[m, sets[:, j], None])  # [n, K]
-                interference += lo[None, :, j, None] * far[:, None]
-        inner = (signal / (1.0 + interference)).max(-1)  # [n, nb]
-        tail = hi[None, :, i] * _snr_gain(scenario, d_min[m] + span[:, 0])[:, None]
-        total += np.log2(1.0 + np.maximum(inner, tail))
-    return total.max(-1) * scenario.bandwidth
+    span = np.maximum(math.sqrt(2) * scenario.area - d_min[sets], 0.0)  # [n, s]
+    a = d_min[sets, None] + span[..., None] * fractions[:-1]  # interval starts [n, s, K]
+    b = d_min[sets, None] + span[..., None] * fractions[1:]
+    near = _snr_gain(scenario, a)  # the own signal's gain at each interval's start
+    tail = _snr_gain(scenario, d_min[sets] + span)  # d beyond the last interval [n, s]
+    # far[:, i, j] = the gain of GU j's interference at i's UAV, at each interval's end
+    far = _snr_gain(scenario, b[:, :, None, :] + pair[sets[:, :, None], sets[:, None, :], None])
+    best = np.zeros(n)
+    step = max(1, CHUNK // (n * DISTANCE_INTERVALS))
+    for lo_idx in range(0, len(boxes), step):
+        chunk = boxes[lo_idx : lo_idx + step]
+        lo, hi = edges[chunk], edges[chunk + 1]  # [nb, s]
+        total = np.zeros((n, len(chunk)))
+        for i in range(s):
+            signal = hi[None, :, i, None] * near[:, None, i]  # [n, nb, K]
+            interference = np.zeros_like(signal)
+            for j in range(s):
+                if j != i:
+                    interference += lo[None, :, j, None] * far[:, None, i, j]
+            inner = (signal / (1.0 + interference)).max(-1)  # [n, nb]
+            total += np.log2(1.0 + np.maximum(inner, hi[None, :, i] * tail[:, i, None]))
+        best = np.maximum(best, total.max(-1))
+    return best * scenario.bandwidth
 
 
 def _all_set_bounds(scenario: Scenario, pair: np.ndarray, size: int):
-    """(every set of `size` GUs [n, size], its bound 2 at d_min = 0 [n]), in chunks of about
-    `CHUNK` (set, box, interval) triples."""
+    """(every set of `size` GUs [n, size], its bound 2 at d_min = 0 [n]), the sets in groups
+    small enough that a group's intervals fit `CHUNK`."""
     m = scenario.num_users
     sets = np.array(list(itertools.combinations(range(m), size)), dtype=np.int64)
-    per_set = POWER_BOXES**size * DISTANCE_INTERVALS
-    step = max(1, CHUNK // per_set)
+    step = max(1, CHUNK // (DISTANCE_INTERVALS * POWER_BOXES))
     d_min = np.zeros(m)
     values = [
         _set_bounds(scenario, d_min, pair, sets[i : i + step]) for i in range(0, len(sets), step)
