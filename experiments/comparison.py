@@ -31,7 +31,7 @@ from solvers.settings import SolverSettings
 
 SOLVER = "bcd_sca"
 # The solver's plan made playable by the agents (solvers.agent_space): the same-action-space
-# reference, so that a gap to it is the price of deciding apart alone.
+# reference, so that a gap to it is the price of deciding apart.
 SOLVER_AGENTS = "bcd_sca_agents"
 RULE = "local_rule"
 RULE_FULL = "local_rule_full_sensing"
