@@ -93,14 +93,16 @@ def test_best_path_is_the_best_of_every_move_sequence(hover):
     assert sum(score[t][tuple(c)] for t, c in enumerate(path)) == pytest.approx(best)
 
 
-def test_a_uavs_position_changes_only_its_own_links_rate(tiny, agents_result):
+@pytest.mark.parametrize("scheme", ["tapc", "fdma_tac"])
+def test_a_uavs_position_changes_only_its_own_links_rate(tiny, scheme):
     """The separability the path block rests on: with the matching and powers fixed, the rate
     of UAV u's link at each lattice cell, everything else as planned, is what the evaluator
-    gives for the plan with UAV u moved there, and no other GU's rate changes."""
+    gives for the plan with UAV u moved there, and no other GU's rate changes (shared band
+    and FDMA)."""
     uav_start, users = tiny.layout()
-    rules = rules_of("tapc")
+    rules = rules_of(scheme)
     refiner = AgentSpaceRefiner(tiny, uav_start, users, rules)
-    links = agents_result.links
+    links = solve_scenario(tiny, SolverSettings(scheme=scheme, **FAST)).links
     u = int(np.argmax((links.served >= 0).sum(0)))
     points = refiner.lattices[u].points[::7]
     own = refiner._link_rates(links, u, points)
@@ -115,6 +117,15 @@ def test_a_uavs_position_changes_only_its_own_links_rate(tiny, agents_result):
         others = np.ones_like(rates, dtype=bool)
         others[np.nonzero(served)[0], m[served]] = False
         np.testing.assert_allclose(rates[others], base[others], rtol=1e-9, atol=1e-6)
+
+
+@pytest.mark.parametrize("scheme", ["tpc", "tc", "fdma_tac"])
+def test_every_scheme_plans_in_the_agents_space(tiny, scheme):
+    """Under a fixed association (TPC, TC) the matching follows the paths; under fixed powers
+    (TC, FDMA-TAC) every link stays at Pmax, the top level."""
+    result = solve_scenario(tiny, SolverSettings(scheme=scheme, action_space="agents", **FAST))
+    assert result.metrics.feasible and action_space_violations(tiny, result.plan) == []
+    assert result.metrics.fairness_weighted_gbit > 0
 
 
 def test_action_space_violations_name_the_step_and_the_power(tiny, agents_result):
