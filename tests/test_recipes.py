@@ -10,6 +10,9 @@ from marl.config import TrainConfig, flat_settings, load_recipe
 from .conftest import ROOT, run_module
 
 RECIPES = sorted((ROOT / "configs").glob("*.yaml"))
+# Recipes of a budget rather than of a shipped checkpoint (docs/results.md, "Time to quality").
+UNSHIPPED = {"hc_qmix_tapc_30min"}
+SHIPPED = [p for p in RECIPES if p.stem not in UNSHIPPED]
 
 
 def resolved(path) -> dict:
@@ -20,10 +23,13 @@ def resolved(path) -> dict:
 def test_every_shipped_checkpoint_has_a_recipe():
     shipped = {p.stem for p in (ROOT / "checkpoints").glob("*.pt")}
     made_by_other_tools = {"hc_qmix_tapc_paper_ensemble", "hc_qmix_tapc_paper_distilled"}
-    assert {p.stem for p in RECIPES} == shipped - made_by_other_tools
+    assert {p.stem for p in SHIPPED} == shipped - made_by_other_tools
+    assert UNSHIPPED <= {p.stem for p in RECIPES} and not UNSHIPPED & shipped
+    for stem in UNSHIPPED:
+        assert resolved(ROOT / "configs" / f"{stem}.yaml")["run"]["minutes"] > 0
 
 
-@pytest.mark.parametrize("path", RECIPES, ids=lambda p: p.stem)
+@pytest.mark.parametrize("path", SHIPPED, ids=lambda p: p.stem)
 def test_a_recipe_gives_the_settings_its_checkpoint_was_trained_with(path):
     mine = resolved(path)
     trained = settings_of(load_checkpoint(ROOT / "checkpoints" / f"{path.stem}.pt")["config"])
