@@ -63,12 +63,6 @@ class Lattice:
         gx, gy = np.meshgrid(self.x, self.y, indexing="ij")
         return np.stack([gx.ravel(), gy.ravel()], -1)
 
-    def nearest(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The cell indices (i, j) nearest positions xy [..., 2]."""
-        i = np.abs(xy[..., 0, None] - self.x).argmin(-1)
-        j = np.abs(xy[..., 1, None] - self.y).argmin(-1)
-        return i, j
-
 
 def moves(hover: bool) -> list[tuple[int, int]]:
     """The agents' moves in cells (env.physics.DIRECTIONS; hover only where enabled)."""
