@@ -183,7 +183,8 @@ class StartRefiner:
         self, bcd_plan: LinkPlan, report: Callable[[int, int, list[tuple[float, float]]], None]
     ) -> list[LinkPlan]:
         """Every start's last plan, BCD's first; `report(start, its first round, [(Gamma_f,
-        seconds)] of its rounds)` as they come back."""
+        seconds)] of its rounds)` as they come back. The survivors go on one round at a time,
+        side by side in the pool, so that each round is reported when it ends."""
         total = self.settings.refine_rounds
         results = self._submit([self._job(bcd_plan, self.first)])() + self.early()
         plans = [links for links, _, _ in results]
@@ -194,11 +195,17 @@ class StartRefiner:
         ]
         best = sorted(range(len(plans)), key=lambda i: -value[i])[: self.settings.survivors]
         going = [i for i in best if not results[i][1]]  # those not converged yet
-        if total > self.first and going:
-            more = self._submit([self._job(plans[i], total - self.first) for i in going])()
-            for i, (links, _, rounds) in zip(going, more, strict=True):
+        for k in range(self.first + 1, total + 1):
+            if not going:
+                break
+            more = self._submit([self._job(plans[i], 1) for i in going])()
+            still = []
+            for i, (links, converged, rounds) in zip(going, more, strict=True):
                 plans[i] = links
-                report(i, self.first + 1, rounds)
+                report(i, k, rounds)
+                if rounds and not converged:  # no round: the deadline has passed
+                    still.append(i)
+            going = still
         return plans
 
 

@@ -498,5 +498,11 @@ def test_pruned_starts_leave_the_survivors_refined_as_if_never_paused(tiny):
     ]
     assert {s for s, _ in rounds} == {0, 1, 2}
     assert len({s for s, k in rounds if k > rounds[0][1]}) == 1
+    # Survivors go on one round at a time, each reported when it ends: with two survivors
+    # the later rounds come in round order, both survivors' round k before either's k + 1.
+    two = SolverSettings(refine_rounds=4, restarts=2, workers=2, prune_rounds=1, survivors=2)
+    logs = [r for r in solve_scenario(tiny, two).rounds if r.block == "refine"]
+    later = [r.round for r in logs[3:]]
+    assert later == sorted(later) and len({r.start for r in logs[3:]}) == 2
     proc = run_cli("--survivors", "0")
     assert proc.returncode == 2 and "--survivors >= 1" in proc.stderr
