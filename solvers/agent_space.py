@@ -161,7 +161,7 @@ class AgentSpaceRefiner:
                 links, value = self._keep(links, value, candidate)
             if self.rules.free_power:
                 for u in range(self.s.num_uavs):
-                    links, value = self._keep(links, value, self.level_block(links, u))
+                    links, value = self._keep(links, value, self.level_block(links, value, u))
             for u in range(self.s.num_uavs):
                 links, value = self._keep(links, value, self.path_block(links, u))
             if progress:
@@ -170,10 +170,10 @@ class AgentSpaceRefiner:
                 break
         return links
 
-    def level_block(self, links: LinkPlan, u: int) -> LinkPlan:
+    def level_block(self, links: LinkPlan, value: float, u: int) -> LinkPlan:
         """UAV u's link level in every slot against the first-order weights (interference on
         the other links included); kept in the slots of largest linearized gain that raise
-        the exact Gamma_f (all of them, else half as many, ...)."""
+        the exact Gamma_f `value` of `links` (all of them, else half as many, ...)."""
         active = np.nonzero(links.served[:, u] >= 0)[0]
         if not len(active):
             return links
@@ -189,7 +189,7 @@ class AgentSpaceRefiner:
         current = np.rint(links.power[active, u] * (b - 1)).astype(int)
         best = score.argmax(-1)
         gain = score[np.arange(len(active)), best] - score[np.arange(len(active)), current]
-        return self._in_halves(links, active, gain, self._set_level(links, u, active, best))
+        return self._in_halves(links, value, gain, self._set_level(links, u, active, best))
 
     def path_block(self, links: LinkPlan, u: int) -> LinkPlan:
         """UAV u's lattice path maximizing the first-order change of Gamma_f with the others
@@ -251,12 +251,12 @@ class AgentSpaceRefiner:
 
         return apply
 
-    def _in_halves(self, links: LinkPlan, slots: np.ndarray, gain: np.ndarray, apply):
-        """apply(the indices of the slots of largest positive gain), all of them first, then
-        half as many, until the exact Gamma_f improves; `links` if it never does."""
+    def _in_halves(self, links: LinkPlan, base: float, gain: np.ndarray, apply):
+        """apply(the indices of the entries of largest positive gain), all of them first, then
+        half as many, until the exact Gamma_f improves on `base`, that of `links`; `links` if
+        it never does."""
         order = np.argsort(-gain)
         count = int((gain > 1e-12).sum())
-        base = self.value(links)
         while count >= 1:
             candidate = apply(order[:count])
             if self.value(candidate) > base:

@@ -66,32 +66,19 @@ class SolverSettings:
         return self.workers if self.restarts >= 1 and self.refine_rounds else 1
 
     def __post_init__(self) -> None:
-        if self.association not in ASSOCIATIONS:
-            raise ValueError(
-                f"--association: unknown value {self.association!r}; "
-                f"allowed: {', '.join(ASSOCIATIONS)}"
-            )
-        if self.objective not in OBJECTIVES:
-            raise ValueError(
-                f"--objective: unknown value {self.objective!r}; allowed: {', '.join(OBJECTIVES)}"
-            )
-        if self.action_space not in ACTION_SPACES:
-            raise ValueError(
-                f"--action-space: unknown value {self.action_space!r}; "
-                f"allowed: {', '.join(ACTION_SPACES)}"
-            )
-        if self.surrogate not in SURROGATES:
-            raise ValueError(
-                f"--surrogate: unknown value {self.surrogate!r}; allowed: {', '.join(SURROGATES)}"
-            )
+        for flag, value, allowed in (
+            ("--association", self.association, ASSOCIATIONS),
+            ("--objective", self.objective, OBJECTIVES),
+            ("--action-space", self.action_space, ACTION_SPACES),
+            ("--surrogate", self.surrogate, SURROGATES),
+            ("--scheme", self.scheme, SCHEMES),
+        ):
+            if value not in allowed:
+                raise ValueError(f"{flag}: unknown value {value!r}; allowed: {', '.join(allowed)}")
         if self.max_rounds < 0:
             raise ValueError(f"--max-rounds: must be >= 0, got {self.max_rounds}")
         if not self.tol >= 0:
             raise ValueError(f"--tol: must be >= 0, got {self.tol}")
-        if self.scheme not in SCHEMES:
-            raise ValueError(
-                f"--scheme: unknown value {self.scheme!r}; allowed: {', '.join(SCHEMES)}"
-            )
         if self.scheme in ("tpc", "tc") and self.association != "nearest":
             raise ValueError(
                 f"--association {self.association}: under --scheme {self.scheme} every GU asks "
