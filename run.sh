@@ -22,7 +22,7 @@ setup() {
     "$VENV/bin/pip" install --quiet "$TORCH_SPEC"
     # The extras (TorchRL among them) are installed with torch held where TORCH_SPEC put it.
     echo "$TORCH_SPEC" > "$VENV/torch-constraint.txt"
-    "$VENV/bin/pip" install --quiet -c "$VENV/torch-constraint.txt" -e ".[dev,cluster,torchrl,benchmarl]"
+    "$VENV/bin/pip" install --quiet -c "$VENV/torch-constraint.txt" -e ".[dev,onboard,cluster,torchrl,benchmarl]"
     "$VENV/bin/python" -c "import cli, env, policies, marl, solvers, experiments, cvxpy, torch, ray"
     "$VENV/bin/python" -c "import torchrl, benchmarl, env.torchrl_env"
     echo "$wanted" > "$STAMP"

@@ -1,6 +1,7 @@
 """Decision latency of every kind of distributed policy, side by side, one way: each agent's
 `act` through the interface (`policies.play.decision_latency`), batch 1, one CPU thread, the
-agent building its own inputs included.
+agent building its own inputs included. Every checkpoint is timed on each executor of
+`marl.compiled` ("name/numpy", "name/numba"), each against the FC agent on the same one.
 
 Prints one JSON object: per policy, one agent's median decision and a team slot's (every
 agent in turn), in microseconds, and their ratios to the paper's FC agent. Each figure is the
@@ -8,7 +9,7 @@ best of `--passes` interleaved passes, because a pass on these virtual machines 
 2x slow at random.
 
     python benchmarks/decision_latency.py [--scenario scenarios/paper.yaml] [--passes 3]
-        [--policy NAME=TARGET ...]
+        [--policy NAME=TARGET ...] [--executors numpy,numba]
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import json
 import platform
 
 from env import load_scenario
+from marl.compiled import EXECUTORS, check_executor
 from marl.onboard import distributed_policy, policy_specs
 from policies.play import decision_latency
 
@@ -37,10 +39,21 @@ def main() -> None:
     parser.add_argument("--passes", type=int, default=3)
     parser.add_argument("--episodes", type=int, default=2, help="whole episodes per pass")
     parser.add_argument("--policy", action="append", help="more policies, NAME=TARGET")
+    parser.add_argument(
+        "--executors",
+        default=",".join(EXECUTORS),
+        help="the checkpoints' executors, comma-separated",
+    )
     args = parser.parse_args()
     scenario = load_scenario(args.scenario)
+    executors = [check_executor(e) for e in args.executors.split(",")]
     targets = dict(DEFAULT) | dict(policy_specs(args.policy))
-    policies = {name: distributed_policy(t, scenario, name) for name, t in targets.items()}
+    # A checkpoint's agents once per executor ("name/executor"); other policies once.
+    policies = {}
+    for name, target in targets.items():
+        for executor in executors if target.endswith(".pt") else [None]:
+            row = name if executor is None else f"{name}/{executor}"
+            policies[row] = distributed_policy(target, scenario, name, executor or "auto")
     best: dict[str, dict[str, float]] = {}
     for _ in range(args.passes):
         for name, policy in policies.items():
@@ -48,24 +61,32 @@ def main() -> None:
             kept = best.setdefault(name, figures)
             for key, value in figures.items():
                 kept[key] = min(kept[key], value)
-    fc = best["paper_fc_agent"]
+
+    def ratios(name: str, fc: str) -> dict:
+        f, base = best[name], best[fc]
+        return {
+            "agent_us": round(f["agent_us"], 1),
+            "team_slot_us": round(f["team_slot_us"], 1),
+            "agent_x_fc": round(f["agent_us"] / base["agent_us"], 2),
+            "team_slot_x_fc": round(f["team_slot_us"] / base["team_slot_us"], 2),
+        }
+
+    # Each policy against the FC agent on the same executor (the rule and a user's policy
+    # against FC on numpy, the executor needing nothing but numpy).
     result = {
         "scenario": args.scenario,
         "machine": platform.processor() or platform.machine(),
         "passes": args.passes,
         "episodes_per_pass": args.episodes,
         "policies": {
-            name: {
-                "agent_us": round(f["agent_us"], 1),
-                "team_slot_us": round(f["team_slot_us"], 1),
-                "agent_x_fc": round(f["agent_us"] / fc["agent_us"], 2),
-                "team_slot_x_fc": round(f["team_slot_us"] / fc["team_slot_us"], 2),
-            }
-            for name, f in best.items()
+            name: ratios(name, "paper_fc_agent/" + (name.partition("/")[2] or executors[0]))
+            for name in best
         },
     }
-    one = best["shipped_entity_agent"]["agent_us"]
-    result["ensemble_agent_x_one_member"] = round(best["seed_ensemble_of_6"]["agent_us"] / one, 2)
+    for executor in executors:
+        one = best[f"shipped_entity_agent/{executor}"]["agent_us"]
+        ensemble = best[f"seed_ensemble_of_6/{executor}"]["agent_us"]
+        result[f"ensemble_agent_x_one_member/{executor}"] = round(ensemble / one, 2)
     print(json.dumps(result, indent=2))
 
 

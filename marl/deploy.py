@@ -9,7 +9,8 @@ by one indexed write and passed through each layer by one matmul against weights
 group; the members of a seed ensemble that share an architecture are stacked on a leading
 axis and run as one network. It computes torch's Q-values (tests/test_networks.py,
 tests/test_ensemble.py); `marl.onboard` serves it through the distributed-policy interface.
-An executor keeps scratch buffers, so one instance serves one agent at a time.
+An executor keeps scratch buffers, so one instance serves one agent at a time. `executor=
+"numba"` runs the same arrays through the compiled kernel of `marl.compiled`.
 """
 
 from __future__ import annotations
@@ -82,6 +83,7 @@ class _Tokens:
         rel = [(k, g, i) for k, g in enumerate(related) for i in range(self.counts[g])]
         self.margin_dst = np.array([cell(g, i, self.features[g] + 1) for _, g, i in rel], int)
         self.margin_src = np.array([k * n_ + i for k, _, i in rel], int)
+        self.related = related  # the related groups' indices
         self.uav_g = self.names.index("uavs") if related else None
         # The related groups' rows of the grid: a slice where they are consecutive (a view).
         self.related_rows = np.array(related) if related else None
@@ -279,6 +281,16 @@ class StackedNetworks:
         return weighted @ self.moves_t
 
 
+def _executor(stack: StackedNetworks, executor: str):
+    """The stack itself ("numpy") or the compiled kernel over its arrays ("numba")."""
+    if executor == "numpy":
+        return stack
+    from marl.compiled import CompiledNetworks, check_executor
+
+    check_executor(executor)
+    return CompiledNetworks(stack)
+
+
 def _signature(net, reads) -> tuple:
     """What members must share to be stacked: every weight's shape, the encoder's layout
     and the input columns they read."""
@@ -300,8 +312,8 @@ class NumpyAgent:
     """The weights of an `AgentQNetwork` (or `EntityQNetwork`), evaluated with numpy (float32)
     one step at a time."""
 
-    def __init__(self, net: AgentQNetwork) -> None:
-        self.net = StackedNetworks([net])
+    def __init__(self, net: AgentQNetwork, executor: str = "numpy") -> None:
+        self.net = _executor(StackedNetworks([net]), executor)
 
     def initial_state(self) -> np.ndarray:
         return np.zeros(self.net.hidden, dtype=F32)
@@ -323,14 +335,15 @@ class NumpyEnsemble:
     with its own hidden state, and the greedy action on their mean Q-values. Members of one
     architecture reading the same columns run as one stacked network."""
 
-    def __init__(self, nets, reads=None) -> None:
+    def __init__(self, nets, reads=None, executor: str = "numpy") -> None:
         reads = [None if r is None else r.numpy() for r in reads or [None] * len(nets)]
         groups: dict[tuple, list[int]] = {}
         for i, (net, r) in enumerate(zip(nets, reads, strict=True)):
             groups.setdefault(_signature(net, r), []).append(i)
         self.members = len(nets)
         self.stacks = [
-            (StackedNetworks([nets[i] for i in ix]), reads[ix[0]]) for ix in groups.values()
+            (_executor(StackedNetworks([nets[i] for i in ix]), executor), reads[ix[0]])
+            for ix in groups.values()
         ]
 
     def initial_state(self) -> list[np.ndarray]:

@@ -19,6 +19,7 @@ import numpy as np
 
 from env import ObsLayout, Scenario
 from env.observations import RELATIVE_SEGMENTS
+from marl.compiled import CompiledInputs, check_executor
 from marl.config import InputConfig
 from marl.deploy import NumpyAgent, NumpyEnsemble
 from marl.execution import Policy, check_compatible, load_policy, local_rule_plans, rollout_plans
@@ -164,16 +165,17 @@ class CheckpointPolicy:
     """A checkpoint of `marl.train`, `marl.ensemble` or `marl.distill` through the
     interface; it observes with the sensing range it was trained with."""
 
-    def __init__(self, policy: Policy, path: str | None = None) -> None:
+    def __init__(self, policy: Policy, path: str | None = None, executor: str = "auto") -> None:
         self.policy, self.path = policy, path
+        self.executor = check_executor(executor)
         self.scheme = policy.config.run.scheme
         self.sense_range = policy.trained_on.sense_range
         self.inputs = policy.team.inputs
         members, reads = members_of(policy.team)
         self.nets = {
-            k: NumpyAgent(members[0][k])
+            k: NumpyAgent(members[0][k], self.executor)
             if len(members) == 1
-            else NumpyEnsemble([m[k] for m in members], [r[k] for r in reads])
+            else NumpyEnsemble([m[k] for m in members], [r[k] for r in reads], self.executor)
             for k in policy.team.kinds
         }
 
@@ -181,6 +183,8 @@ class CheckpointPolicy:
         sc = self.policy.trained_on
         moves = 5 if sc.hover_action else 4
         inputs = OnboardInputs(kind, index, sc, self.inputs, moves)
+        if self.executor == "numba":
+            inputs = CompiledInputs(inputs)
         return CheckpointAgent(inputs, self.nets[kind])
 
 
@@ -277,11 +281,17 @@ class MlpPolicy:
         return _MlpAgent(layers, self.activation)
 
 
-def distributed_policy(target: str, scenario: Scenario, name: str | None = None):
+def distributed_policy(
+    target: str, scenario: Scenario, name: str | None = None, executor: str = "auto"
+):
     """The policy `target` names, for `scenario`: `rule` (the local rule), a checkpoint `.pt`
-    (checked to fit the scenario) or `MODULE:FACTORY` (a factory `make(scenario)`); a problem
-    is one PolicyError naming it."""
+    (checked to fit the scenario; its agents run on `executor`, `marl.compiled`) or
+    `MODULE:FACTORY` (a factory `make(scenario)`); a problem is one PolicyError naming it."""
     name = name or target
+    try:
+        executor = check_executor(executor)
+    except ValueError as exc:
+        raise PolicyError(f"policy {name}: {exc}") from None
     if target == RULE:
         return make_policy(name, LocalRulePolicy, scenario)
     if target.endswith(".pt"):
@@ -291,7 +301,7 @@ def distributed_policy(target: str, scenario: Scenario, name: str | None = None)
             check_compatible(policy, scenario)
         except ValueError as exc:
             raise PolicyError(f"policy {name}: {exc}") from None
-        return policy if exported else CheckpointPolicy(policy, target)
+        return policy if exported else CheckpointPolicy(policy, target, executor)
     try:
         factory = load_factory(target)
     except PolicyError as exc:

@@ -10,6 +10,7 @@ import pytest
 import torch
 
 from env import UplinkEnv
+from marl.compiled import EXECUTORS, CompiledInputs
 from marl.execution import load_policy, local_rule_plans, rollout_plans
 from marl.inputs import AgentInputs
 from marl.onboard import (
@@ -48,6 +49,7 @@ def test_the_rule_through_the_interface_plays_the_batched_rules_plans(paper, sen
     assert differing(played, local_rule_plans(paper, [1, 2], sense_range)) != []  # can fail
 
 
+@pytest.mark.parametrize("executor", EXECUTORS)
 @pytest.mark.parametrize(
     "name",
     [
@@ -57,19 +59,20 @@ def test_the_rule_through_the_interface_plays_the_batched_rules_plans(paper, sen
         "hc_qmix_tapc_paper_full_sensing_fc",  # the paper's FC agent, observing at 3000 m
     ],
 )
-def test_checkpoints_through_the_interface_play_the_batched_teams_plans(paper, name):
+def test_checkpoints_through_the_interface_play_the_batched_teams_plans(paper, name, executor):
     policy = load_policy(SHIPPED / f"{name}.pt")
     seeds = [3]  # a whole paper episode each: 150 slots of every agent's decisions
-    played = play_policy(CheckpointPolicy(policy), paper, seeds)
+    played = play_policy(CheckpointPolicy(policy, executor=executor), paper, seeds)
     assert differing(played, rollout_plans(policy, paper, seeds)) == []
 
 
-def test_an_ensembles_agents_compute_the_torch_teams_q_values_slot_by_slot(paper):
+@pytest.mark.parametrize("executor", EXECUTORS)
+def test_an_ensembles_agents_compute_the_torch_teams_q_values_slot_by_slot(paper, executor):
     # Six members' mean Q-values tie more often than one network's: a tie broken by float32
     # rounding can differ even between two batch sizes of the torch team, so the agents are
     # held to the team's Q-values, on the team's own inputs, along a whole episode.
     policy = load_policy(SHIPPED / "hc_qmix_tapc_paper_ensemble.pt")
-    team, onboard = policy.team, CheckpointPolicy(policy)
+    team, onboard = policy.team, CheckpointPolicy(policy, executor=executor)
     env = UplinkEnv(paper, num_envs=1)
     inputs = AgentInputs(env, team.inputs)
     agents = {k: [onboard.agent(k, i) for i in range(n)] for k, n in (("uav", 4), ("user", 5))}
@@ -96,17 +99,31 @@ def test_an_ensembles_agents_compute_the_torch_teams_q_values_slot_by_slot(paper
     assert worst < 1e-4
 
 
-@pytest.mark.parametrize("relative_scale", ["area", "sense"])
-def test_onboard_inputs_equal_the_batched_inputs_agent_by_agent(tiny, relative_scale):
-    config = dataclasses.replace(FULL_INPUTS, agent_id=True, relative_scale=relative_scale)
+@pytest.mark.parametrize("executor", EXECUTORS)
+@pytest.mark.parametrize(
+    "relative_scale, changes",
+    [
+        ("area", {}),
+        ("sense", {}),
+        ("sense", {"memory": False, "forecast": False, "agent_id": False}),  # UAV memory alone
+        ("area", {"uav_memory": False, "coverage": False, "last_action": False, "time": False}),
+    ],
+)
+def test_onboard_inputs_equal_the_batched_inputs_agent_by_agent(
+    tiny, relative_scale, changes, executor
+):
+    changes = {"agent_id": True, **changes}
+    config = dataclasses.replace(FULL_INPUTS, relative_scale=relative_scale, **changes)
     env = UplinkEnv(tiny, num_envs=2)
     batched = AgentInputs(env, config)
     counts = {"uav": env.num_uavs, "user": env.num_user_agents}
     moves = env.layout.num_uav_actions
-    onboard = [
-        {k: [OnboardInputs(k, i, tiny, config, moves) for i in range(n)] for k, n in counts.items()}
-        for _ in range(2)
-    ]
+
+    def made(kind, index):
+        inputs = OnboardInputs(kind, index, tiny, config, moves)
+        return CompiledInputs(inputs) if executor == "numba" else inputs
+
+    onboard = [{k: [made(k, i) for i in range(n)] for k, n in counts.items()} for _ in range(2)]
     generator = torch.Generator().manual_seed(0)
     out = env.reset(seed=[0, 1])
     for _ in range(tiny.horizon):

@@ -5,6 +5,7 @@ import pytest
 import torch
 
 from env import UplinkEnv
+from marl.compiled import EXECUTORS
 from marl.deploy import NumpyAgent, NumpyEnsemble
 from marl.inputs import AgentInputs
 from marl.rollout import run_episodes
@@ -45,12 +46,13 @@ def test_entity_encoder_ignores_the_order_of_the_gus(tiny):
         ("tc", {"inputs_config": FULL_INPUTS, "uav_head": "toward"}),
     ],
 )
-def test_numpy_executor_decides_like_the_entity_network(tiny, scheme, learner):
+@pytest.mark.parametrize("executor", EXECUTORS)
+def test_numpy_executor_decides_like_the_entity_network(tiny, scheme, learner, executor):
     env = UplinkEnv(tiny, num_envs=1, scheme=scheme)
     team = entity_team(env, hidden=24, seed=2, **learner)
     batch = run_episodes(env, team, seed=5, epsilon=lambda t: 0.5)
     for kind, net in team.agents.items():
-        agent = NumpyAgent(net)
+        agent = NumpyAgent(net, executor)
         with torch.no_grad():
             q_seq, _ = net(batch.obs[kind][0, :, 0].unsqueeze(0))
         h = agent.initial_state()
@@ -66,7 +68,10 @@ def test_numpy_executor_decides_like_the_entity_network(tiny, scheme, learner):
         ("tc", {"inputs_config": FULL_INPUTS, "uav_head": "toward", "token_relations": True}),
     ],
 )
-def test_an_ensemble_of_entity_networks_runs_stacked_as_torch_means(tiny, scheme, learner):
+@pytest.mark.parametrize("executor", EXECUTORS)
+def test_an_ensemble_of_entity_networks_runs_stacked_as_torch_means(
+    tiny, scheme, learner, executor
+):
     # Three members of one architecture are one stacked network; a fourth of another
     # hidden size is its own stack; the mean Q-values are torch's, slot after slot.
     env = UplinkEnv(tiny, num_envs=1, scheme=scheme)
@@ -75,7 +80,7 @@ def test_an_ensemble_of_entity_networks_runs_stacked_as_torch_means(tiny, scheme
     batch = run_episodes(env, teams[0], seed=5, epsilon=lambda t: 0.5)
     for kind in teams[0].agents:
         nets = [team.agents[kind] for team in teams]
-        deployed = NumpyEnsemble(nets)
+        deployed = NumpyEnsemble(nets, executor=executor)
         assert sorted(stack.size for stack, _ in deployed.stacks) == [1, 3]
         obs = batch.obs[kind][0, :, 0]
         with torch.no_grad():

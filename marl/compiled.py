@@ -1,0 +1,520 @@
+"""The on-board executor compiled by numba (the `onboard` extra): one agent's whole decision,
+its input built from its own observation and its network's step, as a few compiled loops.
+
+At batch 1 the numpy executor's time is its calls (`marl.deploy`): about forty for an entity
+agent's step and twenty for its input, each a microsecond or more, around a few thousand
+multiply-adds. Compiled, the arithmetic is what is left, and absent tokens cost nothing. The
+kernels read the numpy executor's own arrays (`StackedNetworks`, `OnboardInputs`), so the two
+compute the same function; the Q-values agree to float32 rounding (tests/test_compiled.py)
+and the inputs bit for bit, since each float32 operation is done in the same order.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from marl.networks import MARGIN_CLIP
+
+try:
+    import numba
+except ImportError:  # the numpy executor serves where numba is not installed
+    numba = None
+
+F32 = np.float32
+EXECUTORS = ("numpy", "numba")
+
+
+def available() -> bool:
+    return numba is not None
+
+
+def check_executor(executor: str) -> str:
+    """`executor` if it can run here ("auto": numba where installed, else numpy)."""
+    if executor == "auto":
+        return "numba" if available() else "numpy"
+    if executor not in EXECUTORS:
+        raise ValueError(f"--executor: unknown value {executor!r}; allowed auto, numpy, numba")
+    if executor == "numba" and not available():
+        raise ValueError("--executor numba: numba is not installed (pip install '.[onboard]')")
+    return executor
+
+
+# The network may sum in any order (reassociation lets LLVM vectorize the dot products; the
+# Q-values stay within float32 rounding of torch's); the inputs are kept to numpy's order.
+NETWORK_MATH = {"reassoc", "contract"}
+
+
+def _jit(fn=None, *, fastmath=NETWORK_MATH, inline="never"):
+    if numba is None:
+        return fn if fn is not None else (lambda f: f)
+    jit = numba.njit(cache=True, fastmath=fastmath, nogil=True, inline=inline)
+    return jit(fn) if fn is not None else jit
+
+
+@_jit
+def _affine(x, w, b, out):
+    """out = x @ w + b for x [I], w [I, J], b [J] (rows of zero input skipped)."""
+    out[:] = b
+    for i in range(x.shape[0]):
+        xi = x[i]
+        if xi != 0.0:
+            for j in range(out.shape[0]):
+                out[j] += xi * w[i, j]
+
+
+@_jit
+def _relu(v):
+    for j in range(v.shape[0]):
+        if v[j] < 0.0:
+            v[j] = 0.0
+
+
+@_jit(inline="always")
+def _f1(flat, table, k):
+    o = table[k, 0]
+    return flat[o : o + table[k, 1]]
+
+
+@_jit(inline="always")
+def _f2(flat, table, k):
+    o, d0, d1 = table[k, 0], table[k, 1], table[k, 2]
+    return flat[o : o + d0 * d1].reshape((d0, d1))
+
+
+@_jit(inline="always")
+def _f3(flat, table, k):
+    o, d0, d1, d2 = table[k, 0], table[k, 1], table[k, 2], table[k, 3]
+    return flat[o : o + d0 * d1 * d2].reshape((d0, d1, d2))
+
+
+@_jit(inline="always")
+def _f4(flat, table, k):
+    o, d0, d1, d2, d3 = table[k, 0], table[k, 1], table[k, 2], table[k, 3], table[k, 4]
+    return flat[o : o + d0 * d1 * d2 * d3].reshape((d0, d1, d2, d3))
+
+
+_i1, _i2 = _f1, _f2
+
+
+def _pack(arrays, dtype) -> tuple[np.ndarray, np.ndarray]:
+    """(one buffer of `arrays` laid end to end, the table [K, 5] of each one's offset and
+    shape): a compiled call takes two arguments instead of one per array, since the call's
+    cost grows with its arguments (about 0.15 us each) and the network has fifty."""
+    arrays = [np.asarray(a, dtype) for a in arrays]
+    offsets = np.cumsum([0] + [a.size for a in arrays])
+    table = [(o, *a.shape, *(1,) * (4 - a.ndim)) for o, a in zip(offsets, arrays, strict=False)]
+    flat = np.concatenate([a.reshape(-1) for a in arrays]) if arrays else np.zeros(0, dtype)
+    return flat, np.array(table, np.int64).reshape(-1, 5)
+
+
+@_jit
+def _fill(x, grid, raw_dst, raw_src, counts, features, related, uav_g, clip, square):
+    """`_Tokens.fill`: the grid [G, n, W] from input x, and the squared distances [G, n]."""
+    flat = grid.reshape(-1)
+    for k in range(raw_dst.shape[0]):
+        flat[raw_dst[k]] = x[raw_src[k]]
+    g_, n_ = grid.shape[0], grid.shape[1]
+    for g in range(g_):
+        for i in range(n_):
+            dx, dy = grid[g, i, 1], grid[g, i, 2]
+            square[g, i] = dx * dx + dy * dy
+        for i in range(counts[g]):
+            grid[g, i, features[g]] = np.sqrt(square[g, i])
+    inf = F32(np.inf)
+    for g in related:
+        for i in range(counts[g]):
+            best = inf
+            for j in range(n_):
+                if grid[uav_g, j, 0] > 0:
+                    ex = grid[g, i, 1] - grid[uav_g, j, 1]
+                    ey = grid[g, i, 2] - grid[uav_g, j, 2]
+                    best = min(best, ex * ex + ey * ey)
+            margin = np.sqrt(best) - grid[g, i, features[g]]
+            grid[g, i, features[g] + 1] = min(max(margin, -clip), clip)
+
+
+# The network's arrays, in the order of `CompiledNetworks`' float and int packs.
+(W_IN, B_IN, GRID, SQUARE, W_OWN, B_OWN, T_W1, T_B1, T_W2, T_B2, W_Q, B_Q, W_EMB, B_EMB,
+ W_IH, B_IH, W_HH, B_HH, W_OUT, B_OUT, PU_WH, PU_WT, PU_B1, PU_W2, PU_B2,
+ TW_X, TB_X, TW_TOKEN, TW_OUT, TB_OUT, MOVES_T, TS_W, TS_B, REALS) = range(34)  # fmt: skip
+RAW_DST, RAW_SRC, COUNTS, FEATURES, RELATED, OWN_INDEX, ATTEND, ORDERED, SPOT, FLAGS = range(10)
+# FLAGS: entity, uav_g, heads, per_uav, pu_group, toward, spot; REALS: clip, reach2.
+
+
+@_jit
+def _network(x, h, out_h, wf, wt, wi, it):
+    """`StackedNetworks.step` for every member m, on the arrays packed in (wf, wt) and
+    (wi, it): the members' summed Q-values; out_h [M, 1, H] the new hidden states."""
+    flags, reals = _i1(wi, it, FLAGS), _f1(wf, wt, REALS)
+    entity, uav_g, heads, per_uav = flags[0], flags[1], flags[2], flags[3]
+    pu_group, toward, spot = flags[4], flags[5], flags[6]
+    clip, reach2 = reals[0], reals[1]
+    w_in, b_in = _f3(wf, wt, W_IN), _f3(wf, wt, B_IN)
+    grid, square = _f3(wf, wt, GRID), _f2(wf, wt, SQUARE)
+    raw_dst, raw_src = _i1(wi, it, RAW_DST), _i1(wi, it, RAW_SRC)
+    counts, features, related = _i1(wi, it, COUNTS), _i1(wi, it, FEATURES), _i1(wi, it, RELATED)
+    own_index, w_own, b_own = _i1(wi, it, OWN_INDEX), _f3(wf, wt, W_OWN), _f3(wf, wt, B_OWN)
+    t_w1, t_b1 = _f4(wf, wt, T_W1), _f4(wf, wt, T_B1)
+    t_w2, t_b2 = _f4(wf, wt, T_W2), _f4(wf, wt, T_B2)
+    attend, ordered = _i1(wi, it, ATTEND), _i1(wi, it, ORDERED)
+    w_q, b_q, w_emb, b_emb = (
+        _f3(wf, wt, W_Q),
+        _f3(wf, wt, B_Q),
+        _f3(wf, wt, W_EMB),
+        _f3(wf, wt, B_EMB),
+    )
+    w_ih, b_ih, w_hh, b_hh = (
+        _f3(wf, wt, W_IH),
+        _f3(wf, wt, B_IH),
+        _f3(wf, wt, W_HH),
+        _f3(wf, wt, B_HH),
+    )
+    w_out, b_out = _f3(wf, wt, W_OUT), _f3(wf, wt, B_OUT)
+    pu_wh, pu_wt, pu_b1 = _f3(wf, wt, PU_WH), _f3(wf, wt, PU_WT), _f3(wf, wt, PU_B1)
+    pu_w2, pu_b2 = _f3(wf, wt, PU_W2), _f3(wf, wt, PU_B2)
+    tw_x, tb_x, tw_token = _f3(wf, wt, TW_X), _f3(wf, wt, TB_X), _f4(wf, wt, TW_TOKEN)
+    tw_out, tb_out, moves_t = _f4(wf, wt, TW_OUT), _f4(wf, wt, TB_OUT), _f2(wf, wt, MOVES_T)
+    ts_w, ts_b, spot_index = _f3(wf, wt, TS_W), _f3(wf, wt, TS_B), _i1(wi, it, SPOT)
+    m_, hid = h.shape[0], h.shape[2]
+    a0 = w_out.shape[2]
+    levels = pu_w2.shape[2] if per_uav else 0
+    n_pu = grid.shape[1] if per_uav else 0
+    q_sum = np.zeros(a0 + n_pu * levels, F32)
+    emb = np.empty(hid, F32)
+    # The entity encoder's scratch (of size one for the FC agent, which uses none of it).
+    g_, n_, e = grid.shape[0], grid.shape[1], t_w2.shape[3]
+    own_x = np.empty(own_index.shape[0], F32)
+    tokens = np.zeros((g_, n_, e), F32)
+    present = np.zeros((g_, n_), np.bool_)
+    hidden_t = np.empty(e, F32)
+    own = np.empty(e, F32)
+    a_ = attend.shape[0]
+    d = e // heads if heads else 0
+    query = np.empty(w_q.shape[2], F32)
+    concat = np.empty(w_emb.shape[1], F32)
+    logits = np.empty(n_, F32)
+    if entity:
+        _fill(x, grid, raw_dst, raw_src, counts, features, related, uav_g, clip, square)
+        for k in range(own_index.shape[0]):
+            own_x[k] = x[own_index[k]]
+        for g in range(g_):
+            for i in range(n_):
+                present[g, i] = grid[g, i, 0] > 0
+    gi = np.empty(3 * hid, F32)
+    gh = np.empty(3 * hid, F32)
+    q = np.empty(a0, F32)
+    for m in range(m_):
+        if not entity:
+            _affine(x, w_in[m], b_in[m, 0], emb)
+            _relu(emb)
+        else:
+            _affine(own_x, w_own[m], b_own[m, 0], own)
+            _relu(own)
+            for g in range(g_):
+                w1, b1, w2, b2 = t_w1[m, g], t_b1[m, g, 0], t_w2[m, g], t_b2[m, g, 0]
+                rows, out = grid[g], tokens[g]
+                for i in range(n_):
+                    if present[g, i]:
+                        _affine(rows[i], w1, b1, hidden_t)
+                        _relu(hidden_t)
+                        _affine(hidden_t, w2, b2, out[i])
+                    else:
+                        out[i, :] = 0.0
+            concat[:e] = own
+            at = e
+            if a_:
+                _affine(own, w_q[m], b_q[m, 0], query)
+            for a in range(a_):
+                g = attend[a]
+                for head in range(heads):
+                    top = F32(-1e30)
+                    for i in range(n_):
+                        if present[g, i]:
+                            s = F32(0.0)
+                            for c in range(head * d, head * d + d):
+                                s += tokens[g, i, c] * query[a * e + c]
+                            logits[i] = s
+                            top = max(top, s)
+                    total = F32(0.0)
+                    for i in range(n_):
+                        if present[g, i]:
+                            logits[i] = np.exp(logits[i] - top)
+                            total += logits[i]
+                    total = max(total, F32(1.0))
+                    for c in range(head * d, head * d + d):
+                        s = F32(0.0)
+                        for i in range(n_):
+                            if present[g, i]:
+                                s += logits[i] / total * tokens[g, i, c]
+                        concat[at + a * e + c] = s
+                for c in range(e):
+                    peak = F32(-np.inf)
+                    for i in range(n_):
+                        if present[g, i]:
+                            peak = max(peak, tokens[g, i, c])
+                    concat[at + (a_ + a) * e + c] = peak if peak > -np.inf else F32(0.0)
+            at += 2 * a_ * e
+            for g in ordered:
+                for i in range(counts[g]):
+                    concat[at : at + e] = tokens[g, i]
+                    at += e
+            _affine(concat, w_emb[m], b_emb[m, 0], emb)
+            _relu(emb)
+        # GRU (torch's gate order r, z, n).
+        hm = h[m, 0]
+        _affine(emb, w_ih[m], b_ih[m, 0], gi)
+        _affine(hm, w_hh[m], b_hh[m, 0], gh)
+        new = out_h[m, 0]
+        for j in range(hid):
+            r = F32(1.0) / (F32(1.0) + np.exp(-(gi[j] + gh[j])))
+            z = F32(1.0) / (F32(1.0) + np.exp(-(gi[hid + j] + gh[hid + j])))
+            nn = np.tanh(gi[2 * hid + j] + r * gh[2 * hid + j])
+            new[j] = nn + z * (hm[j] - nn)
+        _affine(new, w_out[m], b_out[m, 0], q)
+        if toward:
+            weighted = np.zeros(2, F32)
+            e_t = tw_token.shape[3]
+            from_x = np.empty(tw_x.shape[2], F32)
+            _affine(new, tw_x[m], tb_x[m, 0], from_x)
+            hid_t = np.empty(e_t, F32)
+            for a in range(attend.shape[0]):
+                g = attend[a]
+                keys, w, wo = tokens[g], tw_token[m, a], tw_out[m, a]
+                base = from_x[a * e_t : (a + 1) * e_t]
+                for i in range(grid.shape[1]):
+                    if present[g, i]:
+                        _affine(keys[i], w, base, hid_t)
+                        _relu(hid_t)
+                        wgt = tb_out[m, a, 0, 0]
+                        for c in range(e_t):
+                            wgt += hid_t[c] * wo[c, 0]
+                        scale = wgt / np.sqrt(square[g, i] + reach2)
+                        weighted[0] += scale * grid[g, i, 1]
+                        weighted[1] += scale * grid[g, i, 2]
+            if spot:
+                tx, ty = x[spot_index[0]], x[spot_index[1]]
+                norm = np.sqrt(tx * tx + ty * ty + reach2)
+                s = ts_b[m, 0, 0]
+                for c in range(hid):
+                    s += new[c] * ts_w[m, c, 0]
+                weighted[0] += s * (tx / norm)
+                weighted[1] += s * (ty / norm)
+            for j in range(a0):
+                q[j] += weighted[0] * moves_t[0, j] + weighted[1] * moves_t[1, j]
+        for j in range(a0):
+            q_sum[j] += q[j]
+        if per_uav:
+            e2 = pu_wh.shape[2]
+            base = np.empty(e2, F32)
+            hidden_u = np.empty(e2, F32)
+            out_u = np.empty(levels, F32)
+            _affine(new, pu_wh[m], pu_b1[m, 0], base)
+            keys, w1, w2, b2 = tokens[pu_group], pu_wt[m], pu_w2[m], pu_b2[m, 0]
+            for u in range(n_pu):
+                _affine(keys[u], w1, base, hidden_u)
+                _relu(hidden_u)
+                _affine(hidden_u, w2, b2, out_u)
+                for j in range(levels):
+                    q_sum[a0 + u * levels + j] += out_u[j]
+    return q_sum
+
+
+class CompiledNetworks:
+    """A `StackedNetworks` run by one compiled call a step: same arrays, same interface."""
+
+    def __init__(self, stack) -> None:
+        check_executor("numba")
+        s, none3, none4, no = stack, np.zeros((1, 1, 1)), np.zeros((1, 1, 1, 1)), []
+        self.size, self.hidden = s.size, s.hidden
+        t = s.tokens if s.entity else None
+        attended = s.entity and len(s.attend) > 0
+        floats = [
+            none3 if s.entity else s.w_in,
+            none3 if s.entity else s.b_in,
+            t.grid if t else none3,
+            np.zeros(t.grid.shape[:2]) if t else np.zeros((1, 1)),
+            *((s.w_own, s.b_own) if t else (none3, none3)),
+            *((s.t_w1, s.t_b1, s.t_w2, s.t_b2) if t else (none4,) * 4),
+            s.w_q if attended else none3,
+            s.b_q if attended else none3,
+            *((s.w_emb, s.b_emb) if t else (none3, none3)),
+            s.w_ih, s.b_ih, s.w_hh, s.b_hh, s.w_out, s.b_out,
+            *((s.pu_wh, s.pu_wt, s.pu_b1, s.pu_w2, s.pu_b2) if s.per_uav else (none3,) * 5),
+            *((s.tw_x, s.tb_x, s.tw_token, s.tw_out, s.tb_out, s.moves_t) if s.toward
+              else (none3, none3, none4, none4, none4, np.zeros((2, 1)))),
+            *((s.ts_w, s.ts_b) if s.toward and s.spot else (none3, none3)),
+            [MARGIN_CLIP, s.reach2 if s.toward else 0.0],
+        ]  # fmt: skip
+        ints = [
+            *((t.raw_dst, t.raw_src, t.counts, t.features, t.related) if t else (no,) * 5),
+            s.own_index if t else no,
+            s.attend if t else no,
+            s.ordered if t else no,
+            s.spot_index if s.toward and s.spot else no,
+            [
+                s.entity,
+                -1 if not t or t.uav_g is None else t.uav_g,
+                s.heads if t else 0,
+                s.per_uav,
+                s.uav_group if s.per_uav else 0,
+                s.toward,
+                s.toward and s.spot,
+            ],
+        ]
+        self.floats, self.ints = _pack(floats, F32), _pack(ints, np.int64)
+
+    def initial_state(self) -> np.ndarray:
+        return np.zeros((self.size, 1, self.hidden), F32)
+
+    def step(self, x: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(the members' summed Q-values [A], new hidden [M, 1, H]) for input x [D]."""
+        out = np.empty_like(h)
+        return _network(x, h, out, *self.floats, *self.ints), out
+
+
+# An input's arrays, in the order of `CompiledInputs`' float and int packs (KNOWN, COVERED
+# and the memory are the agent's state, written in place).
+AGENT_ID, CELLS_X, CELLS_Y, XY, AT, AVERAGE, KNOWN, COVERED, IN_REALS = range(9)
+RESCALE, OWN_AT, VISIBLE_AT, DXY_AT, AVERAGE_AT, IN_FLAGS = range(6)
+# IN_FLAGS: size, use_time, uav, moves, gus, forecast, coverage; IN_REALS: relative,
+# horizon, near_sq.
+
+
+@_jit(fastmath=False)
+def _observe(obs, own_service, t, last_move, fresh, wf, wt, wi, it):
+    """`OnboardInputs.observe`: this slot's input, the memory (KNOWN, XY, AT, AVERAGE) and
+    coverage (COVERED) updated in place, each float32 operation in numpy's order."""
+    flags, reals = _i1(wi, it, IN_FLAGS), _f1(wf, wt, IN_REALS)
+    size, use_time, uav, moves = flags[0], flags[1], flags[2], flags[3]
+    gus, forecast, coverage = flags[4], flags[5], flags[6]
+    relative, horizon, near_sq = reals[0], reals[1], reals[2]
+    agent_id, cells_x, cells_y = _f1(wf, wt, AGENT_ID), _f1(wf, wt, CELLS_X), _f1(wf, wt, CELLS_Y)
+    xy, at, average = _f2(wf, wt, XY), _f1(wf, wt, AT), _f1(wf, wt, AVERAGE)
+    known, covered = _f1(wf, wt, KNOWN), _f1(wf, wt, COVERED)
+    rescale, own_at = _i1(wi, it, RESCALE), _i1(wi, it, OWN_AT)
+    visible_at, dxy_at = _i1(wi, it, VISIBLE_AT), _i2(wi, it, DXY_AT)
+    average_at = _i1(wi, it, AVERAGE_AT)
+    out = np.empty(size, F32)
+    k = obs.shape[0]
+    out[:k] = obs
+    for i in rescale:
+        out[i] *= relative
+    out[k : k + agent_id.shape[0]] = agent_id
+    k += agent_id.shape[0]
+    if use_time:
+        out[k] = F32(t) / horizon
+        k += 1
+    if not uav:
+        out[k : k + own_service.shape[0]] = own_service
+        return out[: k + own_service.shape[0]]
+    if moves:
+        out[k : k + moves] = 0.0
+        if last_move >= 0:
+            out[k + last_move] = 1.0
+        k += moves
+    ox, oy = obs[own_at[0]], obs[own_at[1]]
+    tf = F32(t)
+    entities = visible_at.shape[0]
+    if fresh:
+        known[:] = 0.0
+        at[:] = 0.0
+        average[:] = 0.0
+        covered[:] = 0.0
+    for e in range(entities):
+        px, py = ox + obs[dxy_at[e, 0]], oy + obs[dxy_at[e, 1]]
+        if fresh:
+            xy[e, 0], xy[e, 1] = px, py
+        if obs[visible_at[e]] > 0:
+            known[e] = 1.0
+            xy[e, 0], xy[e, 1] = px, py
+            at[e] = tf
+            if e < gus:
+                average[e] = obs[average_at[e]]
+
+    def memory(first, last, k):
+        n = last - first
+        for e in range(first, last):
+            kf = known[e]
+            j = k + e - first
+            out[j] = kf
+            out[j + n] = (xy[e, 0] - ox) * kf * relative
+            out[j + 2 * n] = (xy[e, 1] - oy) * kf * relative
+            out[j + 3 * n] = (tf - at[e]) * kf / horizon
+        return k + 4 * n
+
+    k = memory(0, gus, k)
+    if gus:
+        for e in range(gus):
+            then = average[e] * known[e]
+            out[k + e] = then
+            if forecast:
+                out[k + gus + e] = then * at[e] / F32(max(t, 1))
+        k += gus * (2 if forecast else 1)
+    if coverage:
+        cells = cells_x.shape[0]
+        best, nearest, left = F32(np.inf), 0, cells
+        for c in range(cells):
+            dx, dy = cells_x[c] - ox, cells_y[c] - oy
+            sq = dx * dx + dy * dy
+            if sq <= near_sq:
+                covered[c] = 1.0
+            if covered[c] > 0:
+                left -= 1
+            elif sq < best:
+                best, nearest = sq, c
+        seen_all = F32(1.0) if left > 0 else F32(0.0)
+        out[k] = F32(left) / F32(cells)
+        out[k + 1] = (cells_x[nearest] - ox) * seen_all * relative
+        out[k + 2] = (cells_y[nearest] - oy) * seen_all * relative
+        k += 3
+    k = memory(gus, entities, k)
+    return out[:k]
+
+
+class CompiledInputs:
+    """An `OnboardInputs` whose `observe` is one compiled call (the same input, bit for bit)."""
+
+    def __init__(self, inputs) -> None:
+        check_executor("numba")
+        cfg, uav = inputs.inputs, inputs.kind == "uav"
+        remembered = bool(uav and inputs.remembers)
+        entities = len(inputs.visible_at) if remembered else 0
+        gus = inputs.gus if remembered else 0
+        moves = inputs.moves if uav and cfg.last_action else 0
+        agent_id = inputs.agent_id if cfg.agent_id else []
+        own_at, average_at = inputs.own_at, inputs.average_at if gus else None
+        size = inputs.layout.dim + len(agent_id) + 1 + moves + 6 * entities + 5
+        floats = [
+            agent_id, inputs.cells_x, inputs.cells_y, np.zeros((entities, 2)),
+            np.zeros(entities), np.zeros(gus), np.zeros(entities), np.zeros(len(inputs.cells_x)),
+            [inputs.relative, inputs.horizon, inputs.near_sq],
+        ]  # fmt: skip
+        ints = [
+            [] if inputs.rescale is None else inputs.rescale,
+            range(own_at.start, own_at.stop) if uav else [],
+            inputs.visible_at if remembered else [],
+            inputs.dxy_at if remembered else np.zeros((0, 2)),
+            range(average_at.start, average_at.stop) if gus else [],
+            [size, cfg.time, uav, moves, gus, cfg.forecast, uav and cfg.coverage],
+        ]
+        self.floats, self.ints = _pack(floats, F32), _pack(ints, np.int64)
+        self.own_service = bool(not uav and cfg.own_service)
+        self.reset()
+
+    def reset(self) -> None:
+        self.t, self.last_move, self.fresh = 0, -1, True
+
+    def played(self, move: int) -> None:
+        self.last_move = move
+
+    def observe(self, obs: np.ndarray, own: np.ndarray | None) -> np.ndarray:
+        """This slot's input [D] from the agent's observation [obs] (and a GU's `own`)."""
+        own = np.asarray(own, F32) if self.own_service else _EMPTY
+        x = _observe(
+            np.asarray(obs, F32), own, self.t, self.last_move, self.fresh, *self.floats, *self.ints
+        )
+        self.t, self.fresh = self.t + 1, False
+        return x
+
+
+_EMPTY = np.zeros(0, F32)
