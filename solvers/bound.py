@@ -17,12 +17,18 @@ most V tau per slot from its start q_u^0), with powers p in [0, Pmax]^S. Two bou
    over an interval [a, b] of d_m at most the value with g(a) above and g(b + D) below. The
    terms then separate by GU, so the bound of (S, box) is the sum over m of each term's
    maximum over the intervals covering [0, inf); the maximum over every box of a partition
-   of [0, Pmax]^S and over every S bounds S_t in every slot.
+   of [0, Pmax]^S and over every S bounds S_t in every slot. The partition is refined by
+   branch and bound (`_Leaves`): the boxes of largest bound are cut in two, which never
+   raises a bound, until the largest is within `GAP_TOLERANCE` of a plan's value (UAVs over
+   their GUs) or `REFINE_ROUNDS` rounds are spent. Without it a box [0, hi] pays no
+   interference at all for its GUs, and a few low-power GUs served without interference
+   make the bound (216.6 Mbit/s a slot on paper seed 0 against 194.5 refined, the plans 191).
 
-The bound is tau sum_t min(bound 1, bound 2). It holds for every feasible plan of the
-scenario, MARL or solver, whatever its association. The second bound enumerates the sets S of
-at most q GUs and `POWER_BOXES`^|S| boxes per set, q the largest size within `MAX_BOXES`
-(set, box) pairs; a larger served set is bounded through its q-subsets
+The bound is tau sum_t min(bound 1, bound 2), bound 2 with d_min(t, m) > 0 in the slots
+before the UAVs can reach every GU (`reach_distances`) where sets are bounded whole. It holds
+for every feasible plan of the scenario, MARL or solver, whatever its association. The second
+bound starts from `POWER_BOXES`^|S| boxes per set of at most q GUs, q the largest size within
+`MAX_BOXES` (set, box) pairs; a larger served set is bounded through its q-subsets
 (`interference_slot_bound`), and where not even pairs fit the interference-free bound alone
 is used (the result says which).
 """
@@ -38,9 +44,15 @@ from scipy.optimize import linear_sum_assignment
 
 from env import Scenario, physics
 
-POWER_BOXES = 12  # intervals per GU power in [0, Pmax] (`power_edges`)
-BOX_RATIO = math.sqrt(2.0)  # hi / lo of every box but the lowest
-DISTANCE_INTERVALS = 96  # intervals of d_m on [d_min, area * sqrt(2)], then [.., inf)
+POWER_BOXES = 12  # initial intervals per GU power in [0, Pmax] (`power_edges`)
+BOX_RATIO = math.sqrt(2.0)  # hi / lo of every initial box but the lowest
+POWER_FLOOR = 1e-4  # share of Pmax below which a box's width stops counting (`_split`)
+NEAR_RANGE, NEAR_STEP = 300.0, 5.0  # m: the fine intervals of d_m - d_min (`distance_edges`)
+FAR_INTERVALS = 40  # geometric intervals from NEAR_RANGE to area * sqrt(2), then [.., inf)
+REFINE_ROUNDS = 200  # rounds of cutting the boxes of largest bound (`_refined`)
+REACH_ROUNDS, REACH_BOXES = 30, 6  # the same, in each slot before the UAVs reach every GU
+LEAVES_PER_ROUND = 2048
+GAP_TOLERANCE = 1e-3  # stop cutting once the bound is this close to the best plan found
 MAX_BOXES = 1_000_000  # (set, box) pairs per slot at most for the interference bound
 CHUNK = 1_000_000  # (set, box, interval) triples evaluated at once (memory, not results)
 
@@ -77,57 +89,159 @@ def interference_free_slot_bounds(scenario: Scenario, spectrum: str = "shared") 
     return out
 
 
-def power_edges() -> np.ndarray:
-    """Box edges of one GU's power as shares of Pmax: 0, then a geometric ladder up to 1.
-    Geometric boxes keep hi/lo = `BOX_RATIO` in every box but the lowest, so paying the
-    interference at the box's bottom and the signal at its top loses little."""
-    return np.concatenate([[0.0], BOX_RATIO ** -np.arange(POWER_BOXES - 1, -1, -1.0)])
+def power_edges(boxes: int = POWER_BOXES) -> np.ndarray:
+    """Box edges of one GU's power as shares of Pmax: 0, then a geometric ladder up to 1 of
+    `boxes` boxes. Geometric boxes keep hi/lo the same (`BOX_RATIO` for the initial 12) in
+    every box but the lowest, so paying the interference at the box's bottom and the signal
+    at its top loses about as much in each."""
+    ratio = BOX_RATIO ** ((POWER_BOXES - 1) / (boxes - 1))  # the lowest box's top kept
+    return np.concatenate([[0.0], ratio ** -np.arange(boxes - 1, -1, -1.0)])
 
 
-def _set_bounds(scenario: Scenario, d_min: np.ndarray, pair: np.ndarray, sets: np.ndarray):
-    """Bound 2 for each set S of GUs (rows of `sets` [n, s], GU indices), in bit/s [n]: the
-    max over the power boxes of the summed per-GU maxima over the distance intervals. The
-    boxes are taken in chunks of about `CHUNK` (set, box, interval) triples (memory only)."""
-    n, s = sets.shape
-    edges = power_edges()
-    boxes = np.array(list(itertools.product(range(POWER_BOXES), repeat=s)))  # [nb, s]
-    fractions = np.linspace(0.0, 1.0, DISTANCE_INTERVALS + 1)
-    span = np.maximum(math.sqrt(2) * scenario.area - d_min[sets], 0.0)  # [n, s]
-    a = d_min[sets, None] + span[..., None] * fractions[:-1]  # interval starts [n, s, K]
-    b = d_min[sets, None] + span[..., None] * fractions[1:]
-    near = _snr_gain(scenario, a)  # the own signal's gain at each interval's start
-    tail = _snr_gain(scenario, d_min[sets] + span)  # d beyond the last interval [n, s]
-    # far[:, i, j] = the gain of GU j's interference at i's UAV, at each interval's end
-    far = _snr_gain(scenario, b[:, :, None, :] + pair[sets[:, :, None], sets[:, None, :], None])
-    best = np.zeros(n)
-    step = max(1, CHUNK // (n * DISTANCE_INTERVALS))
-    for lo_idx in range(0, len(boxes), step):
-        chunk = boxes[lo_idx : lo_idx + step]
-        lo, hi = edges[chunk], edges[chunk + 1]  # [nb, s]
-        total = np.zeros((n, len(chunk)))
-        for i in range(s):
-            signal = hi[None, :, i, None] * near[:, None, i]  # [n, nb, K]
-            interference = np.zeros_like(signal)
-            for j in range(s):
-                if j != i:
-                    interference += lo[None, :, j, None] * far[:, None, i, j]
-            inner = (signal / (1.0 + interference)).max(-1)  # [n, nb]
-            total += np.log2(1.0 + np.maximum(inner, hi[None, :, i] * tail[:, i, None]))
-        best = np.maximum(best, total.max(-1))
-    return best * scenario.bandwidth
+def distance_edges(scenario: Scenario) -> np.ndarray:
+    """Edges of the intervals of d_m - d_min (m): `NEAR_STEP` apart up to `NEAR_RANGE`, where
+    the interference a UAV over its GU receives changes fastest with the bound's slack (an
+    interferer's distance is taken at the interval's end), then geometric to area sqrt(2);
+    beyond, the tail."""
+    far = math.sqrt(2) * scenario.area
+    near = np.arange(0.0, min(NEAR_RANGE, far), NEAR_STEP)
+    return np.concatenate([near, np.geomspace(max(near[-1] + NEAR_STEP, 1.0), far, FAR_INTERVALS)])
 
 
-def _all_set_bounds(scenario: Scenario, pair: np.ndarray, size: int):
-    """(every set of `size` GUs [n, size], its bound 2 at d_min = 0 [n]), the sets in groups
-    small enough that a group's intervals fit `CHUNK`."""
-    m = scenario.num_users
-    sets = np.array(list(itertools.combinations(range(m), size)), dtype=np.int64)
-    step = max(1, CHUNK // (DISTANCE_INTERVALS * POWER_BOXES))
-    d_min = np.zeros(m)
-    values = [
-        _set_bounds(scenario, d_min, pair, sets[i : i + step]) for i in range(0, len(sets), step)
-    ]
-    return sets, np.concatenate(values)
+def _leaf_bounds(near, far, tail, set_id, lo, hi) -> np.ndarray:
+    """Bound 2 of each leaf (a set `set_id` [L] and its power box [lo, hi] [L, s]), in
+    bit/s/Hz: per GU the maximum over the distance intervals of log2(1 + SINR) with its own
+    power at hi and the others' at lo, summed over the set's GUs."""
+    out = np.zeros(len(set_id))
+    step = max(1, CHUNK // (lo.shape[1] ** 2 * near.shape[-1]))
+    for k in range(0, len(set_id), step):
+        ids, low, h = set_id[k : k + step], lo[k : k + step], hi[k : k + step]
+        interference = np.einsum("lj,lijk->lik", low, far[ids])  # [L, s, K]
+        inner = (h[..., None] * near[ids] / (1.0 + interference)).max(-1)  # [L, s]
+        out[k : k + step] = np.log2(1.0 + np.maximum(inner, h * tail[ids])).sum(-1)
+    return out
+
+
+def _hover_values(own, cross, set_id, p) -> np.ndarray:
+    """The sum rate (bit/s/Hz) with each GU of the set at power p [L, s] and a UAV right
+    above it (d_m = 0, every interferer at its GU-GU distance): a plan's value where d_min = 0,
+    so a lower bound on the best; the refinement reports how far the bound is above it."""
+    interference = np.einsum("lj,lij->li", p, cross[set_id])
+    return np.log2(1.0 + p * own[set_id] / (1.0 + interference)).sum(-1)
+
+
+def _split(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each box [lo, hi] [L, s] cut in two across its widest power, widths measured as
+    log((hi + FLOOR) / (lo + FLOOR)) and cut at that log's middle: (the lower child's hi, the
+    upper child's lo, the dimension cut), the children's other edges the parent's."""
+    width = np.log((hi + POWER_FLOOR) / (lo + POWER_FLOOR))
+    dim = width.argmax(-1)
+    rows = np.arange(len(lo))
+    cut = np.sqrt((lo[rows, dim] + POWER_FLOOR) * (hi[rows, dim] + POWER_FLOOR)) - POWER_FLOOR
+    lower_hi, upper_lo = hi.copy(), lo.copy()
+    lower_hi[rows, dim], upper_lo[rows, dim] = cut, cut
+    return lower_hi, upper_lo, dim
+
+
+class _Leaves:
+    """The power boxes of every set of one size: each set's `POWER_BOXES`^s boxes first, then
+    the boxes of largest bound cut in two, round after round (`refine`). Cutting a box never
+    raises a bound (its children's powers lie inside it), so every set's bound, the maximum over
+    its leaves, only falls, and stays a bound: the leaves always partition [0, 1]^s. A leaf
+    whose bound is below a plan's value (`prune`) is set aside with its bound kept in
+    `discarded`, so that it is never cut again but still counts in every maximum."""
+
+    def __init__(
+        self, scenario: Scenario, d_min: np.ndarray, pair: np.ndarray, sets, boxes: int
+    ) -> None:
+        n, s = sets.shape
+        self.sets = sets
+        edges = d_min[sets, None] + distance_edges(scenario)  # [n, s, K + 1]
+        self.near = _snr_gain(scenario, edges[..., :-1])  # own signal at each interval's start
+        self.tail = _snr_gain(scenario, edges[..., -1])  # beyond the last interval
+        # far[:, i, j]: GU j's interference at i's UAV at each interval's end; none from i.
+        between = pair[sets[:, :, None], sets[:, None, :]]  # [n, s, s]
+        self.far = _snr_gain(scenario, edges[:, :, None, 1:] + between[..., None])
+        self.far[:, np.arange(s), np.arange(s)] = 0.0
+        self.own = _snr_gain(scenario, d_min[sets])
+        self.cross = _snr_gain(scenario, between)
+        self.cross[:, np.arange(s), np.arange(s)] = 0.0
+        self.hover = bool((d_min == 0).all())
+        ladder = power_edges(boxes)
+        boxes = np.array(list(itertools.product(range(boxes), repeat=s)))
+        self.set_id = np.repeat(np.arange(n), len(boxes))
+        self.lo = np.tile(ladder[boxes], (n, 1))
+        self.hi = np.tile(ladder[boxes + 1], (n, 1))
+        self.discarded = np.zeros(n)
+        every = np.arange(len(self.set_id))
+        self.value, self.best_plan = self._bounds(every), self._plans(every)
+
+    def _bounds(self, rows: np.ndarray) -> np.ndarray:
+        return _leaf_bounds(
+            self.near, self.far, self.tail, self.set_id[rows], self.lo[rows], self.hi[rows]
+        )
+
+    def _plans(self, rows: np.ndarray) -> float:
+        if not self.hover or len(rows) == 0:
+            return 0.0
+        return float(_hover_values(self.own, self.cross, self.set_id[rows], self.hi[rows]).max())
+
+    def top(self) -> float:
+        return float(max(self.value.max(initial=0.0), self.discarded.max()))
+
+    def refine(self, count: int) -> None:
+        """Cut the `count` leaves of largest bound in two: the lower child takes its parent's
+        row, the upper child is appended."""
+        count = min(count, len(self.value))
+        rows = np.argpartition(self.value, -count)[-count:]
+        lower_hi, upper_lo, _ = _split(self.lo[rows], self.hi[rows])
+        old = len(self.set_id)
+        self.set_id = np.concatenate([self.set_id, self.set_id[rows]])
+        self.lo = np.concatenate([self.lo, upper_lo])
+        self.hi = np.concatenate([self.hi, self.hi[rows]])
+        self.hi[rows] = lower_hi
+        changed = np.concatenate([rows, np.arange(old, len(self.set_id))])
+        self.value = np.concatenate([self.value, np.zeros(count)])
+        self.value[changed] = self._bounds(changed)
+        self.best_plan = max(self.best_plan, self._plans(changed))
+
+    def prune(self, plan: float) -> None:
+        """Set aside the leaves whose bound is below `plan`, a plan's value: the best lies
+        in a leaf of bound at least that, so they cannot hold the maximum."""
+        out = self.value < plan
+        if out.any():
+            np.maximum.at(self.discarded, self.set_id[out], self.value[out])
+            keep = ~out
+            self.set_id, self.lo, self.hi = self.set_id[keep], self.lo[keep], self.hi[keep]
+            self.value = self.value[keep]
+
+    def set_values(self) -> np.ndarray:
+        """Each set's bound: the maximum over its leaves [n], in bit/s/Hz."""
+        out = self.discarded.copy()
+        np.maximum.at(out, self.set_id, self.value)
+        return out
+
+
+def _refined(groups: list[_Leaves], rounds: int) -> None:
+    """Spend `rounds` rounds of `LEAVES_PER_ROUND` cuts, each on the group (set size) whose
+    largest bound is largest, pruning by the best plan found (`_hover_values`) and stopping
+    once the largest bound is within `GAP_TOLERANCE` of it."""
+    for _ in range(rounds):
+        plan = max(g.best_plan for g in groups)
+        for g in groups:
+            g.prune(plan)
+        group = max(groups, key=_Leaves.top)
+        if len(group.value) == 0 or group.top() <= plan * (1.0 + GAP_TOLERANCE):
+            return
+        group.refine(LEAVES_PER_ROUND)
+
+
+def _all_set_leaves(
+    scenario: Scenario, pair: np.ndarray, d_min: np.ndarray, size: int, boxes: int
+) -> _Leaves:
+    """The leaves (`_Leaves`) of every set of `size` GUs, from `boxes` boxes per power."""
+    sets = np.array(list(itertools.combinations(range(scenario.num_users), size)), np.int64)
+    return _Leaves(scenario, d_min, pair, sets, boxes)
 
 
 def subset_size(scenario: Scenario) -> int:
@@ -143,12 +257,26 @@ def subset_size(scenario: Scenario) -> int:
     return q
 
 
-def interference_slot_bound(scenario: Scenario) -> tuple[float, int] | None:
-    """(bound 2 in bit/s at d_min = 0, q), or None when q < 2 (`subset_size`): d_min = 0 holds
-    in every slot (a positive d_min only removes positions), and in the early slots, where the
-    UAVs cannot reach every GU yet, bound 1 is the smaller anyway.
+def reach_distances(scenario: Scenario, t: int) -> np.ndarray:
+    """d_min(t, m) [M]: how far slot t's nearest UAV must still be from GU m, each UAV having
+    flown at most t V tau from its start."""
+    uav_start, users = scenario.layout()
+    dist = np.linalg.norm(uav_start[:, None, :] - users[None, :, :], axis=-1)  # [U, M]
+    return np.maximum(0.0, dist.min(0) - t * scenario.step_length)
 
-    Sets of at most q GUs are bounded whole (`_set_bound`). A larger served set S, |S| = k,
+
+def interference_slot_bound(
+    scenario: Scenario,
+    rounds: int = REFINE_ROUNDS,
+    d_min: np.ndarray | None = None,
+    boxes: int = POWER_BOXES,
+) -> tuple[float, int] | None:
+    """(bound 2 in bit/s, q), or None when q < 2 (`subset_size`), with every GU's serving UAV
+    at least d_min [M] away (default 0, which holds in every slot: a positive d_min only
+    removes positions; `certified_bound` uses `reach_distances` in the slots before the UAVs
+    can reach every GU).
+
+    Sets of at most q GUs are bounded whole (`_Leaves`). A larger served set S, |S| = k,
     is bounded by its q-subsets: removing interferers only raises a rate, so for every
     q-subset Q of S the rates in S satisfy sum_{m in Q} r_m <= P(Q), Q's own set bound. Each
     m of S lies in c = C(k-1, q-1) of them, so c sum_{m in S} r_m <= sum_{Q in S} P(Q)
@@ -162,17 +290,17 @@ def interference_slot_bound(scenario: Scenario) -> tuple[float, int] | None:
         return None
     _, users = scenario.layout()
     pair = np.linalg.norm(users[:, None, :] - users[None, :, :], axis=-1)  # [M,M]
-    best = 0.0
-    for k in range(1, q + 1):
-        subsets, values = _all_set_bounds(scenario, pair, k)
-        best = max(best, float(values.max()))
-    # `subsets` and `values` now hold the q-subsets.
+    d_min = np.zeros(m) if d_min is None else d_min
+    groups = [_all_set_leaves(scenario, pair, d_min, k, boxes) for k in range(1, q + 1)]
+    _refined(groups, rounds)
+    best = max(g.top() for g in groups)
+    subsets, values = groups[-1].sets, groups[-1].set_values()  # the q-subsets
     ranked = [np.sort(values[(subsets == g).any(-1)])[::-1] for g in range(m)]
     for k in range(q + 1, largest + 1):
         c = math.comb(k - 1, q - 1)
         top = np.sort([r[:c].sum() for r in ranked])[::-1]
         best = max(best, float(top[:k].sum()) / q / c)
-    return best, q
+    return best * scenario.bandwidth, q
 
 
 def certified_bound(scenario: Scenario, spectrum: str = "shared") -> Bound:
@@ -188,6 +316,13 @@ def certified_bound(scenario: Scenario, spectrum: str = "shared") -> Bound:
     value, q = with_interference
     per_slot = np.minimum(free, value)
     whole = q == min(scenario.num_uavs, scenario.num_users)
+    # Until the UAVs can reach every GU, bound 2 with each GU's nearest UAV still d_min(t)
+    # away (refined less: these slots are few); with whole sets only, where it is cheap.
+    t = 1
+    while whole and t <= scenario.horizon and (d_min := reach_distances(scenario, t)).any():
+        early, _ = interference_slot_bound(scenario, REACH_ROUNDS, d_min, REACH_BOXES)
+        per_slot[t - 1] = min(per_slot[t - 1], early)
+        t += 1
     kind = "interference" if whole else f"interference, sets of {q}"
     return Bound(float(per_slot.sum()) * scenario.slot / 1e9, kind)
 

@@ -1,5 +1,6 @@
 """The BCD/SCA solver: valid surrogates, monotone blocks, feasible plans, recovery, the bound."""
 
+import itertools
 import json
 import math
 
@@ -360,6 +361,35 @@ def test_the_bound_is_above_the_best_plan_of_a_fine_grid_with_interference():
     assert bound.kind == "interference"
     free = float(interference_free_slot_bounds(sc).sum()) * sc.slot / 1e9
     assert best <= bound.gbit < free
+
+
+def test_cutting_the_power_boxes_lowers_the_bound_to_within_its_tolerance_of_a_plan(tiny):
+    """The refinement cuts the power boxes of largest bound until the bound is within
+    GAP_TOLERANCE of a plan (UAVs over their GUs): on tiny it gets there, below the bound of
+    the initial boxes and above the best such plan of a fine power grid, scored by the env's
+    physics, which it then equals to that tolerance."""
+    import solvers.bound as bound
+
+    initial, _ = bound.interference_slot_bound(tiny, rounds=0)
+    refined, q = bound.interference_slot_bound(tiny)
+    assert q == 2
+    _, users = tiny.layout()
+    levels = np.linspace(0.0, 1.0, 201) * tiny.p_max
+    best = 0.0
+    for served in itertools.combinations(range(tiny.num_users), 2):
+        gain = physics.channel_gain(users[list(served)][None], users[None], tiny.height, tiny.rho0)
+        association = np.zeros((len(levels), tiny.num_users), dtype=int)
+        association[:, served[0]], association[:, served[1]] = 1, 2
+        for p in levels:
+            power = np.zeros((len(levels), tiny.num_users))
+            power[:, served[0]], power[:, served[1]] = p, levels
+            gains = np.broadcast_to(gain, (len(levels), *gain.shape[1:]))
+            rates, _ = physics.slot_rates(
+                gains, association, power, tiny.noise_power, tiny.bandwidth
+            )
+            best = max(best, float(np.asarray(rates).sum(-1).max()))
+    assert best <= refined <= best * (1.0 + 2 * bound.GAP_TOLERANCE)
+    assert refined < 0.97 * initial  # the initial boxes alone are 5% above
 
 
 def test_sets_bounded_through_their_subsets_stay_above_the_whole_set_bound(monkeypatch):
