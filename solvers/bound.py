@@ -51,6 +51,8 @@ NEAR_RANGE, NEAR_STEP = 300.0, 5.0  # m: the fine intervals of d_m - d_min (`dis
 FAR_INTERVALS = 40  # geometric intervals from NEAR_RANGE to area * sqrt(2), then [.., inf)
 REFINE_ROUNDS = 200  # rounds of cutting the boxes of largest bound (`_refined`)
 REACH_ROUNDS, REACH_BOXES = 30, 6  # the same, in each slot before the UAVs reach every GU
+REACH_LEAVES = 100_000  # initial leaves at most for those slots' bounds
+MAX_TABLE = 5_000_000  # floats of one set size's interference table (`whole_set_boxes`)
 LEAVES_PER_ROUND = 2048
 GAP_TOLERANCE = 1e-3  # stop cutting once the bound is this close to the best plan found
 MAX_BOXES = 1_000_000  # (set, box) pairs per slot at most for the interference bound
@@ -265,16 +267,36 @@ def reach_distances(scenario: Scenario, t: int) -> np.ndarray:
     return np.maximum(0.0, dist.min(0) - t * scenario.step_length)
 
 
+def whole_set_boxes(scenario: Scenario, boxes: int = POWER_BOXES) -> list[int] | None:
+    """Initial boxes per power for the sets of each size k = 1..min(U, M) when every served
+    set is bounded whole: the most, up to `boxes`, with C(M, k) b^k within `MAX_BOXES` leaves
+    (the refinement cuts further where it matters); None when a size's sets alone exceed
+    `MAX_BOXES` or their interference tables `MAX_TABLE` floats."""
+    u, m = scenario.num_uavs, scenario.num_users
+    intervals = len(distance_edges(scenario)) - 1
+    out = []
+    for k in range(1, min(u, m) + 1):
+        n = math.comb(m, k)
+        if n > MAX_BOXES or n * k * k * intervals > MAX_TABLE:
+            return None
+        b = boxes
+        while b > 1 and n * b**k > MAX_BOXES:
+            b -= 1
+        out.append(b)
+    return out
+
+
 def interference_slot_bound(
     scenario: Scenario,
     rounds: int = REFINE_ROUNDS,
     d_min: np.ndarray | None = None,
     boxes: int = POWER_BOXES,
 ) -> tuple[float, int] | None:
-    """(bound 2 in bit/s, q), or None when q < 2 (`subset_size`), with every GU's serving UAV
-    at least d_min [M] away (default 0, which holds in every slot: a positive d_min only
-    removes positions; `certified_bound` uses `reach_distances` in the slots before the UAVs
-    can reach every GU).
+    """(bound 2 in bit/s, q) with every GU's serving UAV at least d_min [M] away (default 0,
+    which holds in every slot: a positive d_min only removes positions; `certified_bound`
+    uses `reach_distances` in the slots before the UAVs can reach every GU). q = min(U, M)
+    where every served set is bounded whole (`whole_set_boxes`), else q = `subset_size`, or
+    None when q < 2.
 
     Sets of at most q GUs are bounded whole (`_Leaves`). A larger served set S, |S| = k,
     is bounded by its q-subsets: removing interferers only raises a rate, so for every
@@ -285,13 +307,15 @@ def interference_slot_bound(
     is at most (1/q) times the sum of the k largest top_c(m). With q = min(U, M) every set is
     bounded whole, the bound of the module docstring."""
     u, m = scenario.num_uavs, scenario.num_users
-    q, largest = subset_size(scenario), min(u, m)
+    largest, per_size = min(u, m), whole_set_boxes(scenario, boxes)
+    q = largest if per_size is not None else subset_size(scenario)
     if q < 2:
         return None
+    per_size = per_size or [boxes] * q
     _, users = scenario.layout()
     pair = np.linalg.norm(users[:, None, :] - users[None, :, :], axis=-1)  # [M,M]
     d_min = np.zeros(m) if d_min is None else d_min
-    groups = [_all_set_leaves(scenario, pair, d_min, k, boxes) for k in range(1, q + 1)]
+    groups = [_all_set_leaves(scenario, pair, d_min, k, b) for k, b in enumerate(per_size[:q], 1)]
     _refined(groups, rounds)
     best = max(g.top() for g in groups)
     subsets, values = groups[-1].sets, groups[-1].set_values()  # the q-subsets
@@ -301,6 +325,17 @@ def interference_slot_bound(
         top = np.sort([r[:c].sum() for r in ranked])[::-1]
         best = max(best, float(top[:k].sum()) / q / c)
     return best * scenario.bandwidth, q
+
+
+def _early_slots_bounded(scenario: Scenario) -> bool:
+    """Whether the slots before the UAVs can reach every GU get bound 2 of their own: every
+    set bounded whole from at most `REACH_LEAVES` leaves of `REACH_BOXES` boxes a power."""
+    per_size = whole_set_boxes(scenario, REACH_BOXES)
+    m = scenario.num_users
+    return (
+        per_size is not None
+        and sum(math.comb(m, k) * b**k for k, b in enumerate(per_size, 1)) <= REACH_LEAVES
+    )
 
 
 def certified_bound(scenario: Scenario, spectrum: str = "shared") -> Bound:
@@ -317,9 +352,12 @@ def certified_bound(scenario: Scenario, spectrum: str = "shared") -> Bound:
     per_slot = np.minimum(free, value)
     whole = q == min(scenario.num_uavs, scenario.num_users)
     # Until the UAVs can reach every GU, bound 2 with each GU's nearest UAV still d_min(t)
-    # away (refined less: these slots are few); with whole sets only, where it is cheap.
+    # away (refined less: these slots are few), where whole sets are few enough to be cheap.
     t = 1
-    while whole and t <= scenario.horizon and (d_min := reach_distances(scenario, t)).any():
+    while _early_slots_bounded(scenario) and t <= scenario.horizon:
+        d_min = reach_distances(scenario, t)
+        if not d_min.any():
+            break
         early, _ = interference_slot_bound(scenario, REACH_ROUNDS, d_min, REACH_BOXES)
         per_slot[t - 1] = min(per_slot[t - 1], early)
         t += 1

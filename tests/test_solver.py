@@ -395,7 +395,8 @@ def test_cutting_the_power_boxes_lowers_the_bound_to_within_its_tolerance_of_a_p
 def test_sets_bounded_through_their_subsets_stay_above_the_whole_set_bound(monkeypatch):
     """Where the sets of U GUs are too many to bound whole, bound 2 bounds them through their
     q-subsets: a relaxation of the whole-set bound (so never below it, which itself holds
-    above every plan) that still keeps interference (below the interference-free bound)."""
+    above every plan) that still keeps interference (below the interference-free bound).
+    Where they fit in fewer initial boxes, they are bounded whole from those instead."""
     import solvers.bound as bound
 
     sc = load_scenario(ROOT / "scenarios" / "tiny.yaml").replace(
@@ -405,13 +406,18 @@ def test_sets_bounded_through_their_subsets_stay_above_the_whole_set_bound(monke
     assert whole.kind == "interference" and bound.subset_size(sc) == 3
     free = float(bound.interference_free_slot_bounds(sc).sum()) * sc.slot / 1e9
     pairs_budget = math.comb(5, 1) * 12 + math.comb(5, 2) * 12**2
+    monkeypatch.setattr(bound, "MAX_BOXES", pairs_budget)
+    assert bound.whole_set_boxes(sc) == [12, 12, 5]  # C(5, 3) 5^3 <= the budget < C(5, 3) 6^3
+    fewer = bound.certified_bound(sc)
+    assert fewer.kind == "interference" and whole.gbit <= fewer.gbit
+    monkeypatch.setattr(bound, "MAX_TABLE", 0)  # no set size bounded whole
     for budget, q in ((pairs_budget, 2), (pairs_budget - 1, 1)):
         monkeypatch.setattr(bound, "MAX_BOXES", budget)
         assert bound.subset_size(sc) == q
         relaxed = bound.certified_bound(sc)
         if q == 2:
             assert relaxed.kind == "interference, sets of 2"
-            assert whole.gbit <= relaxed.gbit < free
+            assert whole.gbit <= fewer.gbit < relaxed.gbit < free
         else:  # not even pairs: the interference-free bound alone
             assert relaxed.kind == "interference-free" and relaxed.gbit == pytest.approx(free)
 
