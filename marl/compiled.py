@@ -1,12 +1,13 @@
-"""The on-board executor compiled by numba (the `onboard` extra): one agent's whole decision,
-its input built from its own observation and its network's step, as a few compiled loops.
+"""The on-board executor compiled by numba (the `onboard` extra): an agent's input, built
+from its own observation, and its network's step, each one compiled call.
 
-At batch 1 the numpy executor's time is its calls (`marl.deploy`): about forty for an entity
-agent's step and twenty for its input, each a microsecond or more, around a few thousand
-multiply-adds. Compiled, the arithmetic is what is left, and absent tokens cost nothing. The
-kernels read the numpy executor's own arrays (`StackedNetworks`, `OnboardInputs`), so the two
-compute the same function; the Q-values agree to float32 rounding (tests/test_compiled.py)
-and the inputs bit for bit, since each float32 operation is done in the same order.
+At batch 1 the numpy executor's time is its calls (`marl.deploy`): dozens of numpy calls for
+an entity agent's step and its input, each a microsecond or more, around a few tens of
+thousands of multiply-adds. Compiled, the arithmetic is what is left, and absent tokens cost
+nothing. The kernels read the numpy executor's own arrays (`StackedNetworks`, `OnboardInputs`),
+so the two compute the same function: the Q-values agree with torch's to float32 rounding and
+the inputs with the batched ones bit for bit, each float32 operation done in numpy's order
+(the executor tests of tests/test_networks.py and tests/test_interface.py run on both).
 """
 
 from __future__ import annotations
@@ -33,9 +34,9 @@ def check_executor(executor: str) -> str:
     if executor == "auto":
         return "numba" if available() else "numpy"
     if executor not in EXECUTORS:
-        raise ValueError(f"--executor: unknown value {executor!r}; allowed auto, numpy, numba")
+        raise ValueError(f"executor {executor!r}: unknown; allowed auto, numpy, numba")
     if executor == "numba" and not available():
-        raise ValueError("--executor numba: numba is not installed (pip install '.[onboard]')")
+        raise ValueError("executor numba: numba is not installed (pip install '.[onboard]')")
     return executor
 
 

@@ -19,7 +19,7 @@ from .conftest import FULL_INPUTS, ROOT
 def test_auto_takes_numba_where_installed_and_numpy_where_not(monkeypatch):
     assert check_executor("auto") == "numba"
     assert check_executor("numpy") == "numpy"
-    with pytest.raises(ValueError, match="unknown value 'jit'; allowed auto, numpy, numba"):
+    with pytest.raises(ValueError, match="executor 'jit': unknown; allowed auto, numpy, numba"):
         check_executor("jit")
     monkeypatch.setattr(compiled, "numba", None)
     assert check_executor("auto") == "numpy"
@@ -30,7 +30,7 @@ def test_auto_takes_numba_where_installed_and_numpy_where_not(monkeypatch):
 def test_a_missing_numba_is_one_error_naming_the_policy(tiny, monkeypatch):
     monkeypatch.setattr(compiled, "numba", None)
     target = str(ROOT / "checkpoints" / "hc_qmix_tapc_paper.pt")
-    with pytest.raises(PolicyError, match="^policy shipped: --executor numba: numba is not"):
+    with pytest.raises(PolicyError, match="^policy shipped: executor numba: numba is not"):
         distributed_policy(target, tiny, "shipped", executor="numba")
 
 
