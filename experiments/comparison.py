@@ -134,7 +134,7 @@ def run_comparison(
         result = solve_scenario(sc, settings)
         solver_cpu[seed] = _cpu_seconds() - cpu
         solver_wall[seed] = result.wall_s
-        bounds[seed] = upper_bound_gbit(sc)
+        bounds[seed] = upper_bound_gbit(sc, lambda line, k=seed: progress(f"seed {k}: {line}"))
         record(SOLVER, seed, result.plan, result.metrics)
         start = time.perf_counter()
         links = agent_space_plan(sc, result.links, rules)

@@ -99,7 +99,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     report = {"metrics": result.metrics.to_dict(), "solver": result.stats()}
     report["settings"] = dataclasses.asdict(settings)
     if args.bound:
-        bound = certified_bound(scenario, rules_of(args.scheme).spectrum)
+        bound = certified_bound(
+            scenario,
+            rules_of(args.scheme).spectrum,
+            lambda line: print(line, file=sys.stderr, flush=True),
+        )
         report["upper_bound_gbit"] = bound.gbit
         report["upper_bound_kind"] = bound.kind
         report["certified_gap"] = 1.0 - result.metrics.fairness_weighted_gbit / bound.gbit

@@ -38,6 +38,8 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import math
+import time
+from collections.abc import Callable
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
@@ -53,10 +55,26 @@ REFINE_ROUNDS = 200  # rounds of cutting the boxes of largest bound (`_refined`)
 REACH_ROUNDS, REACH_BOXES = 30, 6  # the same, in each slot before the UAVs reach every GU
 REACH_LEAVES = 100_000  # initial leaves at most for those slots' bounds
 MAX_TABLE = 5_000_000  # floats of one set size's interference table (`whole_set_boxes`)
+PROGRESS_SECONDS = 5.0  # at most this long between progress lines
 LEAVES_PER_ROUND = 2048
 GAP_TOLERANCE = 1e-3  # stop cutting once the bound is this close to the best plan found
 MAX_BOXES = 1_000_000  # (set, box) pairs per slot at most for the interference bound
 CHUNK = 1_000_000  # (set, box, interval) triples evaluated at once (memory, not results)
+
+
+class _Reporter:
+    """Progress lines at most every `PROGRESS_SECONDS` (and the last one always), each with
+    the seconds since the bound began; silent without a `progress` callable."""
+
+    def __init__(self, progress: Callable[[str], None] | None) -> None:
+        self.progress, self.start = progress, time.perf_counter()
+        self.last = self.start
+
+    def __call__(self, message: str, force: bool = False) -> None:
+        now = time.perf_counter()
+        if self.progress and (force or now - self.last >= PROGRESS_SECONDS):
+            self.progress(f"bound: {message} ({now - self.start:.1f} s)")
+            self.last = now
 
 
 @dataclasses.dataclass(frozen=True)
@@ -224,11 +242,12 @@ class _Leaves:
         return out
 
 
-def _refined(groups: list[_Leaves], rounds: int) -> None:
+def _refined(groups: list[_Leaves], rounds: int, report: _Reporter, unit: float) -> None:
     """Spend `rounds` rounds of `LEAVES_PER_ROUND` cuts, each on the group (set size) whose
     largest bound is largest, pruning by the best plan found (`_hover_values`) and stopping
-    once the largest bound is within `GAP_TOLERANCE` of it."""
-    for _ in range(rounds):
+    once the largest bound is within `GAP_TOLERANCE` of it; `unit` turns bit/s/Hz into the
+    reported Mbit/s."""
+    for done in range(rounds):
         plan = max(g.best_plan for g in groups)
         for g in groups:
             g.prune(plan)
@@ -236,6 +255,7 @@ def _refined(groups: list[_Leaves], rounds: int) -> None:
         if len(group.value) == 0 or group.top() <= plan * (1.0 + GAP_TOLERANCE):
             return
         group.refine(LEAVES_PER_ROUND)
+        report(f"round {done + 1}: a slot at most {max(g.top() for g in groups) * unit:.1f} Mbit/s")
 
 
 def _all_set_leaves(
@@ -291,6 +311,7 @@ def interference_slot_bound(
     rounds: int = REFINE_ROUNDS,
     d_min: np.ndarray | None = None,
     boxes: int = POWER_BOXES,
+    report: _Reporter | None = None,
 ) -> tuple[float, int] | None:
     """(bound 2 in bit/s, q) with every GU's serving UAV at least d_min [M] away (default 0,
     which holds in every slot: a positive d_min only removes positions; `certified_bound`
@@ -315,8 +336,12 @@ def interference_slot_bound(
     _, users = scenario.layout()
     pair = np.linalg.norm(users[:, None, :] - users[None, :, :], axis=-1)  # [M,M]
     d_min = np.zeros(m) if d_min is None else d_min
-    groups = [_all_set_leaves(scenario, pair, d_min, k, b) for k, b in enumerate(per_size[:q], 1)]
-    _refined(groups, rounds)
+    report = report or _Reporter(None)
+    groups = []
+    for k, b in enumerate(per_size[:q], 1):
+        groups.append(_all_set_leaves(scenario, pair, d_min, k, b))
+        report(f"sets of {k} GUs from {b} boxes a power: {len(groups[-1].value):,} leaves")
+    _refined(groups, rounds, report, scenario.bandwidth / 1e6)
     best = max(g.top() for g in groups)
     subsets, values = groups[-1].sets, groups[-1].set_values()  # the q-subsets
     ranked = [np.sort(values[(subsets == g).any(-1)])[::-1] for g in range(m)]
@@ -338,14 +363,18 @@ def _early_slots_bounded(scenario: Scenario) -> bool:
     )
 
 
-def certified_bound(scenario: Scenario, spectrum: str = "shared") -> Bound:
+def certified_bound(
+    scenario: Scenario, spectrum: str = "shared", progress: Callable[[str], None] | None = None
+) -> Bound:
     """tau sum_t min(bound 1, bound 2) in Gbit, and which bounds were used; under FDMA
-    (`spectrum="fdma"`) bound 1 on the UAVs' own bands, which has no interference to bound."""
+    (`spectrum="fdma"`) bound 1 on the UAVs' own bands, which has no interference to bound.
+    `progress` gets a line at most every `PROGRESS_SECONDS` and one when done."""
+    report = _Reporter(progress)
     if spectrum == "fdma":
         free = interference_free_slot_bounds(scenario, spectrum)
         return Bound(float(free.sum()) * scenario.slot / 1e9, "fdma")
     free = interference_free_slot_bounds(scenario)
-    with_interference = interference_slot_bound(scenario)
+    with_interference = interference_slot_bound(scenario, report=report)
     if with_interference is None:
         return Bound(float(free.sum()) * scenario.slot / 1e9, "interference-free")
     value, q = with_interference
@@ -360,11 +389,14 @@ def certified_bound(scenario: Scenario, spectrum: str = "shared") -> Bound:
             break
         early, _ = interference_slot_bound(scenario, REACH_ROUNDS, d_min, REACH_BOXES)
         per_slot[t - 1] = min(per_slot[t - 1], early)
+        report(f"slot {t}, before every GU is in reach: at most {early / 1e6:.1f} Mbit/s")
         t += 1
     kind = "interference" if whole else f"interference, sets of {q}"
-    return Bound(float(per_slot.sum()) * scenario.slot / 1e9, kind)
+    bound = Bound(float(per_slot.sum()) * scenario.slot / 1e9, kind)
+    report(f"{bound.gbit:.1f} Gbit ({kind})", force=True)
+    return bound
 
 
-def upper_bound_gbit(scenario: Scenario) -> float:
+def upper_bound_gbit(scenario: Scenario, progress: Callable[[str], None] | None = None) -> float:
     """The certified bound in Gbit (`certified_bound`)."""
-    return certified_bound(scenario).gbit
+    return certified_bound(scenario, progress=progress).gbit

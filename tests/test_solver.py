@@ -216,6 +216,7 @@ def test_cli_writes_the_plan_and_prints_json(tmp_path):
     assert 0 <= report["certified_gap"] < 1
     assert report["solver"]["rounds"] >= 1 and "compile_s" in report["solver"]
     assert "round 1 (bcd):" in proc.stderr and "(refine, start 0)" in proc.stderr  # on stderr
+    assert f"bound: {report['upper_bound_gbit']:.1f} Gbit (interference)" in proc.stderr
     check = run_module(
         "env.evaluate", "--scenario", "scenarios/tiny.yaml", "--plan", str(out), "--json"
     )
@@ -542,3 +543,17 @@ def test_pruned_starts_leave_the_survivors_refined_as_if_never_paused(tiny):
     assert later == sorted(later) and len({r.start for r in logs[3:]}) == 2
     proc = run_cli("--survivors", "0")
     assert proc.returncode == 2 and "--survivors >= 1" in proc.stderr
+
+
+def test_a_long_bound_reports_its_progress_and_its_value(tiny, monkeypatch):
+    # A clock 3 s further on at each reading: the bound's lines come at least every other
+    # report (PROGRESS_SECONDS = 5), and the last one names the value.
+    import solvers.bound as bound
+
+    clock = iter(range(0, 10_000, 3))
+    monkeypatch.setattr(bound.time, "perf_counter", lambda: float(next(clock)))
+    lines = []
+    value = bound.certified_bound(tiny, progress=lines.append)
+    assert lines[-1].startswith(f"bound: {value.gbit:.1f} Gbit (interference)")
+    assert len(lines) >= 2 and all(line.startswith("bound: ") for line in lines)
+    assert bound.certified_bound(tiny) == value  # the same without progress
