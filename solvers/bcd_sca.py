@@ -103,6 +103,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             scenario,
             rules_of(args.scheme).spectrum,
             lambda line: print(line, file=sys.stderr, flush=True),
+            certifies=result.metrics.total_gbit,
         )
         report["upper_bound_gbit"] = bound.gbit
         report["upper_bound_kind"] = bound.kind

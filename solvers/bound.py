@@ -50,9 +50,9 @@ POWER_BOXES = 12  # initial intervals per GU power in [0, Pmax] (`power_edges`)
 BOX_RATIO = math.sqrt(2.0)  # hi / lo of every initial box but the lowest
 POWER_FLOOR = 1e-4  # share of Pmax below which a box's width stops counting (`_split`)
 NEAR_RANGE, NEAR_STEP = 300.0, 5.0  # m: the fine intervals of d_m - d_min (`distance_edges`)
-FAR_INTERVALS = 40  # geometric intervals from NEAR_RANGE to area * sqrt(2), then [.., inf)
+FAR_INTERVALS = 20  # geometric intervals from NEAR_RANGE to area * sqrt(2), then [.., inf)
 REFINE_ROUNDS = 200  # rounds of cutting the boxes of largest bound (`_refined`)
-REACH_ROUNDS, REACH_BOXES = 30, 6  # the same, in each slot before the UAVs reach every GU
+REACH_ROUNDS, REACH_BOXES = 10, 6  # the same, in each slot before the UAVs reach every GU
 REACH_LEAVES = 100_000  # initial leaves at most for those slots' bounds
 MAX_TABLE = 5_000_000  # floats of one set size's interference table (`whole_set_boxes`)
 PROGRESS_SECONDS = 5.0  # at most this long between progress lines
@@ -131,14 +131,20 @@ def distance_edges(scenario: Scenario) -> np.ndarray:
 def _leaf_bounds(near, far, tail, set_id, lo, hi) -> np.ndarray:
     """Bound 2 of each leaf (a set `set_id` [L] and its power box [lo, hi] [L, s]), in
     bit/s/Hz: per GU the maximum over the distance intervals of log2(1 + SINR) with its own
-    power at hi and the others' at lo, summed over the set's GUs."""
+    power at hi and the others' at lo, summed over the set's GUs. Leaves are taken a set at
+    a time, so that the set's tables are read in place rather than copied per leaf."""
     out = np.zeros(len(set_id))
-    step = max(1, CHUNK // (lo.shape[1] ** 2 * near.shape[-1]))
-    for k in range(0, len(set_id), step):
-        ids, low, h = set_id[k : k + step], lo[k : k + step], hi[k : k + step]
-        interference = np.einsum("lj,lijk->lik", low, far[ids])  # [L, s, K]
-        inner = (h[..., None] * near[ids] / (1.0 + interference)).max(-1)  # [L, s]
-        out[k : k + step] = np.log2(1.0 + np.maximum(inner, h * tail[ids])).sum(-1)
+    order = np.argsort(set_id, kind="stable")
+    starts = np.flatnonzero(np.diff(set_id[order], prepend=-1))
+    step = max(1, CHUNK // (lo.shape[1] * near.shape[-1]))
+    for begin, end in zip(starts, [*starts[1:], len(order)], strict=True):
+        n = set_id[order[begin]]
+        for k in range(begin, end, step):
+            rows = order[k : min(k + step, end)]
+            low, h = lo[rows], hi[rows]
+            interference = np.einsum("lj,ijk->lik", low, far[n])  # [L, s, K]
+            inner = (h[..., None] * near[n] / (1.0 + interference)).max(-1)  # [L, s]
+            out[rows] = np.log2(1.0 + np.maximum(inner, h * tail[n])).sum(-1)
     return out
 
 
@@ -192,7 +198,7 @@ class _Leaves:
         self.set_id = np.repeat(np.arange(n), len(boxes))
         self.lo = np.tile(ladder[boxes], (n, 1))
         self.hi = np.tile(ladder[boxes + 1], (n, 1))
-        self.discarded = np.zeros(n)
+        self.discarded, self.pruned_at = np.zeros(n), 0.0
         every = np.arange(len(self.set_id))
         self.value, self.best_plan = self._bounds(every), self._plans(every)
 
@@ -227,7 +233,11 @@ class _Leaves:
 
     def prune(self, plan: float) -> None:
         """Set aside the leaves whose bound is below `plan`, a plan's value: the best lies
-        in a leaf of bound at least that, so they cannot hold the maximum."""
+        in a leaf of bound at least that, so they cannot hold the maximum. Only when the plan
+        has risen since the last time (leaves left below it are never cut again anyway)."""
+        if plan <= self.pruned_at:
+            return
+        self.pruned_at = plan
         out = self.value < plan
         if out.any():
             np.maximum.at(self.discarded, self.set_id[out], self.value[out])
@@ -308,7 +318,7 @@ def whole_set_boxes(scenario: Scenario, boxes: int = POWER_BOXES) -> list[int] |
 
 def interference_slot_bound(
     scenario: Scenario,
-    rounds: int = REFINE_ROUNDS,
+    rounds: int | None = None,
     d_min: np.ndarray | None = None,
     boxes: int = POWER_BOXES,
     report: _Reporter | None = None,
@@ -341,7 +351,7 @@ def interference_slot_bound(
     for k, b in enumerate(per_size[:q], 1):
         groups.append(_all_set_leaves(scenario, pair, d_min, k, b))
         report(f"sets of {k} GUs from {b} boxes a power: {len(groups[-1].value):,} leaves")
-    _refined(groups, rounds, report, scenario.bandwidth / 1e6)
+    _refined(groups, REFINE_ROUNDS if rounds is None else rounds, report, scenario.bandwidth / 1e6)
     best = max(g.top() for g in groups)
     subsets, values = groups[-1].sets, groups[-1].set_values()  # the q-subsets
     ranked = [np.sort(values[(subsets == g).any(-1)])[::-1] for g in range(m)]
@@ -364,12 +374,26 @@ def _early_slots_bounded(scenario: Scenario) -> bool:
 
 
 def certified_bound(
-    scenario: Scenario, spectrum: str = "shared", progress: Callable[[str], None] | None = None
+    scenario: Scenario,
+    spectrum: str = "shared",
+    progress: Callable[[str], None] | None = None,
+    certifies: float | None = None,
 ) -> Bound:
     """tau sum_t min(bound 1, bound 2) in Gbit, and which bounds were used; under FDMA
     (`spectrum="fdma"`) bound 1 on the UAVs' own bands, which has no interference to bound.
-    `progress` gets a line at most every `PROGRESS_SECONDS` and one when done."""
-    report = _Reporter(progress)
+    `progress` gets a line at most every `PROGRESS_SECONDS` and one when done. `certifies`, a
+    plan's total throughput (Gbit), is checked to lie below the bound: a bound under a plan
+    the toolkit found is wrong, and raises rather than being reported."""
+    bound = _certified_bound(scenario, spectrum, _Reporter(progress))
+    if certifies is not None and bound.gbit < certifies * (1.0 - 1e-9):
+        raise RuntimeError(
+            f"the certified bound ({bound.kind}) is {bound.gbit:.3f} Gbit, below the plan it "
+            f"certifies ({certifies:.3f} Gbit total): the bound is wrong"
+        )
+    return bound
+
+
+def _certified_bound(scenario: Scenario, spectrum: str, report: _Reporter) -> Bound:
     if spectrum == "fdma":
         free = interference_free_slot_bounds(scenario, spectrum)
         return Bound(float(free.sum()) * scenario.slot / 1e9, "fdma")

@@ -557,3 +557,12 @@ def test_a_long_bound_reports_its_progress_and_its_value(tiny, monkeypatch):
     assert lines[-1].startswith(f"bound: {value.gbit:.1f} Gbit (interference)")
     assert len(lines) >= 2 and all(line.startswith("bound: ") for line in lines)
     assert bound.certified_bound(tiny) == value  # the same without progress
+
+
+def test_a_bound_below_the_plan_it_certifies_fails_loudly(tiny):
+    from solvers.bound import certified_bound
+
+    value = certified_bound(tiny).gbit
+    assert certified_bound(tiny, certifies=value).gbit == value  # equal is no contradiction
+    with pytest.raises(RuntimeError, match=r"below the plan it certifies .* the bound is wrong"):
+        certified_bound(tiny, certifies=value * 1.001)
