@@ -114,6 +114,8 @@ def power_edges(boxes: int = POWER_BOXES) -> np.ndarray:
     `boxes` boxes. Geometric boxes keep hi/lo the same (`BOX_RATIO` for the initial 12) in
     every box but the lowest, so paying the interference at the box's bottom and the signal
     at its top loses about as much in each."""
+    if boxes == 1:
+        return np.array([0.0, 1.0])
     ratio = BOX_RATIO ** ((POWER_BOXES - 1) / (boxes - 1))  # the lowest box's top kept
     return np.concatenate([[0.0], ratio ** -np.arange(boxes - 1, -1, -1.0)])
 
@@ -125,7 +127,9 @@ def distance_edges(scenario: Scenario) -> np.ndarray:
     beyond, the tail."""
     far = math.sqrt(2) * scenario.area
     near = np.arange(0.0, min(NEAR_RANGE, far), NEAR_STEP)
-    return np.concatenate([near, np.geomspace(max(near[-1] + NEAR_STEP, 1.0), far, FAR_INTERVALS)])
+    start = near[-1] + NEAR_STEP
+    rest = np.geomspace(start, far, FAR_INTERVALS) if start < far else np.array([start])
+    return np.concatenate([near, rest])
 
 
 def _leaf_bounds(near, far, tail, set_id, lo, hi) -> np.ndarray:

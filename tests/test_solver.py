@@ -566,3 +566,15 @@ def test_a_bound_below_the_plan_it_certifies_fails_loudly(tiny):
     assert certified_bound(tiny, certifies=value).gbit == value  # equal is no contradiction
     with pytest.raises(RuntimeError, match=r"below the plan it certifies .* the bound is wrong"):
         certified_bound(tiny, certifies=value * 1.001)
+
+
+@pytest.mark.parametrize("area", [150.0, 600.0, 2000.0])
+def test_the_bounds_partitions_cover_every_distance_and_power(area):
+    from solvers.bound import distance_edges, power_edges
+
+    edges = distance_edges(load_scenario(ROOT / "scenarios" / "tiny.yaml").replace(area=area))
+    assert edges[0] == 0.0 and (np.diff(edges) > 0).all() and edges[-1] >= area * math.sqrt(2)
+    for boxes in (1, 2, 5, 12):
+        ladder = power_edges(boxes)
+        assert len(ladder) == boxes + 1 and ladder[0] == 0.0 and ladder[-1] == 1.0
+        assert (np.diff(ladder) > 0).all()
