@@ -160,17 +160,17 @@ def _hover_values(own, cross, set_id, p) -> np.ndarray:
     return np.log2(1.0 + p * own[set_id] / (1.0 + interference)).sum(-1)
 
 
-def _split(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _split(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Each box [lo, hi] [L, s] cut in two across its widest power, widths measured as
     log((hi + FLOOR) / (lo + FLOOR)) and cut at that log's middle: (the lower child's hi, the
-    upper child's lo, the dimension cut), the children's other edges the parent's."""
+    upper child's lo), the children's other edges the parent's."""
     width = np.log((hi + POWER_FLOOR) / (lo + POWER_FLOOR))
     dim = width.argmax(-1)
     rows = np.arange(len(lo))
     cut = np.sqrt((lo[rows, dim] + POWER_FLOOR) * (hi[rows, dim] + POWER_FLOOR)) - POWER_FLOOR
     lower_hi, upper_lo = hi.copy(), lo.copy()
     lower_hi[rows, dim], upper_lo[rows, dim] = cut, cut
-    return lower_hi, upper_lo, dim
+    return lower_hi, upper_lo
 
 
 class _Leaves:
@@ -198,10 +198,10 @@ class _Leaves:
         self.cross[:, np.arange(s), np.arange(s)] = 0.0
         self.hover = bool((d_min == 0).all())
         ladder = power_edges(boxes)
-        boxes = np.array(list(itertools.product(range(boxes), repeat=s)))
-        self.set_id = np.repeat(np.arange(n), len(boxes))
-        self.lo = np.tile(ladder[boxes], (n, 1))
-        self.hi = np.tile(ladder[boxes + 1], (n, 1))
+        cells = np.array(list(itertools.product(range(boxes), repeat=s)))  # [boxes^s, s]
+        self.set_id = np.repeat(np.arange(n), len(cells))
+        self.lo = np.tile(ladder[cells], (n, 1))
+        self.hi = np.tile(ladder[cells + 1], (n, 1))
         self.discarded, self.pruned_at = np.zeros(n), 0.0
         every = np.arange(len(self.set_id))
         self.value, self.best_plan = self._bounds(every), self._plans(every)
@@ -224,7 +224,7 @@ class _Leaves:
         row, the upper child is appended."""
         count = min(count, len(self.value))
         rows = np.argpartition(self.value, -count)[-count:]
-        lower_hi, upper_lo, _ = _split(self.lo[rows], self.hi[rows])
+        lower_hi, upper_lo = _split(self.lo[rows], self.hi[rows])
         old = len(self.set_id)
         self.set_id = np.concatenate([self.set_id, self.set_id[rows]])
         self.lo = np.concatenate([self.lo, upper_lo])
@@ -410,15 +410,13 @@ def _certified_bound(scenario: Scenario, spectrum: str, report: _Reporter) -> Bo
     whole = q == min(scenario.num_uavs, scenario.num_users)
     # Until the UAVs can reach every GU, bound 2 with each GU's nearest UAV still d_min(t)
     # away (refined less: these slots are few), where whole sets are few enough to be cheap.
-    t = 1
-    while _early_slots_bounded(scenario) and t <= scenario.horizon:
+    for t in range(1, scenario.horizon + 1 if _early_slots_bounded(scenario) else 1):
         d_min = reach_distances(scenario, t)
         if not d_min.any():
             break
         early, _ = interference_slot_bound(scenario, REACH_ROUNDS, d_min, REACH_BOXES)
         per_slot[t - 1] = min(per_slot[t - 1], early)
         report(f"slot {t}, before every GU is in reach: at most {early / 1e6:.1f} Mbit/s")
-        t += 1
     kind = "interference" if whole else f"interference, sets of {q}"
     bound = Bound(float(per_slot.sum()) * scenario.slot / 1e9, kind)
     report(f"{bound.gbit:.1f} Gbit ({kind})", force=True)
