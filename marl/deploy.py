@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from marl.compiled import CompiledNetworks, check_executor
 from marl.networks import MARGIN_CLIP, AgentQNetwork, EntityQNetwork
 
 F32 = np.float32
@@ -282,13 +283,9 @@ class StackedNetworks:
 
 
 def _executor(stack: StackedNetworks, executor: str):
-    """The stack itself ("numpy") or the compiled kernel over its arrays ("numba")."""
-    if executor == "numpy":
-        return stack
-    from marl.compiled import CompiledNetworks, check_executor
-
-    check_executor(executor)
-    return CompiledNetworks(stack)
+    """The stack itself ("numpy") or the compiled kernel over its arrays ("numba"; "auto":
+    numba where installed)."""
+    return stack if check_executor(executor) == "numpy" else CompiledNetworks(stack)
 
 
 def _signature(net, reads) -> tuple:
