@@ -423,6 +423,10 @@ def _certified_bound(scenario: Scenario, spectrum: str, report: _Reporter) -> Bo
     return bound
 
 
-def upper_bound_gbit(scenario: Scenario, progress: Callable[[str], None] | None = None) -> float:
-    """The certified bound in Gbit (`certified_bound`)."""
-    return certified_bound(scenario, progress=progress).gbit
+def upper_bound_gbit(
+    scenario: Scenario,
+    progress: Callable[[str], None] | None = None,
+    certifies: float | None = None,
+) -> float:
+    """The certified bound in Gbit (`certified_bound`, `certifies` checked below it)."""
+    return certified_bound(scenario, progress=progress, certifies=certifies).gbit
