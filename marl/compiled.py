@@ -204,6 +204,15 @@ def _network(x, h, out_h, wf, wt, wi, it):
     gi = np.empty(3 * hid, F32)
     gh = np.empty(3 * hid, F32)
     q = np.empty(a0, F32)
+    # The heads' scratch, made once for every member.
+    weighted = np.zeros(2, F32)
+    e_t = tw_token.shape[3]
+    from_x = np.empty(tw_x.shape[2], F32)
+    hid_t = np.empty(e_t, F32)
+    e2 = pu_wh.shape[2]
+    base_u = np.empty(e2, F32)
+    hidden_u = np.empty(e2, F32)
+    out_u = np.empty(levels, F32)
     for m in range(m_):
         if not entity:
             _affine(x, w_in[m], b_in[m, 0], emb)
@@ -273,11 +282,8 @@ def _network(x, h, out_h, wf, wt, wi, it):
             new[j] = nn + z * (hm[j] - nn)
         _affine(new, w_out[m], b_out[m, 0], q)
         if toward:
-            weighted = np.zeros(2, F32)
-            e_t = tw_token.shape[3]
-            from_x = np.empty(tw_x.shape[2], F32)
+            weighted[:] = 0.0
             _affine(new, tw_x[m], tb_x[m, 0], from_x)
-            hid_t = np.empty(e_t, F32)
             for a in range(attend.shape[0]):
                 g = attend[a]
                 keys, w, wo = tokens[g], tw_token[m, a], tw_out[m, a]
@@ -305,14 +311,10 @@ def _network(x, h, out_h, wf, wt, wi, it):
         for j in range(a0):
             q_sum[j] += q[j]
         if per_uav:
-            e2 = pu_wh.shape[2]
-            base = np.empty(e2, F32)
-            hidden_u = np.empty(e2, F32)
-            out_u = np.empty(levels, F32)
-            _affine(new, pu_wh[m], pu_b1[m, 0], base)
+            _affine(new, pu_wh[m], pu_b1[m, 0], base_u)
             keys, w1, w2, b2 = tokens[pu_group], pu_wt[m], pu_w2[m], pu_b2[m, 0]
             for u in range(n_pu):
-                _affine(keys[u], w1, base, hidden_u)
+                _affine(keys[u], w1, base_u, hidden_u)
                 _relu(hidden_u)
                 _affine(hidden_u, w2, b2, out_u)
                 for j in range(levels):

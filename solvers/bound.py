@@ -357,6 +357,8 @@ def interference_slot_bound(
         report(f"sets of {k} GUs from {b} boxes a power: {len(groups[-1].value):,} leaves")
     _refined(groups, REFINE_ROUNDS if rounds is None else rounds, report, scenario.bandwidth / 1e6)
     best = max(g.top() for g in groups)
+    if q == largest:
+        return best * scenario.bandwidth, q
     subsets, values = groups[-1].sets, groups[-1].set_values()  # the q-subsets
     ranked = [np.sort(values[(subsets == g).any(-1)])[::-1] for g in range(m)]
     for k in range(q + 1, largest + 1):
