@@ -134,9 +134,9 @@ def run_comparison(
         result = solve_scenario(sc, settings)
         solver_cpu[seed] = _cpu_seconds() - cpu
         solver_wall[seed] = result.wall_s
-        bounds[seed] = upper_bound_gbit(
-            sc, lambda line, k=seed: progress(f"seed {k}: {line}"), result.metrics.total_gbit
-        )
+        # No progress lines from the bound here: they come by the clock, and the notebooks
+        # that print this progress are checked for the same output on every run.
+        bounds[seed] = upper_bound_gbit(sc, certifies=result.metrics.total_gbit)
         record(SOLVER, seed, result.plan, result.metrics)
         start = time.perf_counter()
         links = agent_space_plan(sc, result.links, rules)

@@ -62,7 +62,8 @@ def first_difference(stored, fresh) -> str | None:
                 )
                 if a != b
             ]
-            detail = f": stored {lines[0][0]!r}, now {lines[0][1]!r}" if lines else ""
+            # Quoted alike whatever the line holds (repr would switch quotes on an apostrophe).
+            detail = f": stored '{lines[0][0]}', now '{lines[0][1]}'" if lines else ""
             return f"code cell {index + 1}{detail}"
     return None
 
