@@ -76,6 +76,7 @@ class Objective:
         self.rate = physics.fdma_rate if spectrum == "fdma" else physics.shannon_rate
         self.users = torch.as_tensor(users, dtype=torch.float64)
         self.start = torch.as_tensor(uav_start, dtype=torch.float64)
+        self.pairs = torch.triu_indices(len(uav_start), len(uav_start), 1)  # UAV pairs u < u'
 
     def positions(self, steps: torch.Tensor) -> torch.Tensor:
         """Positions [T,U,2] from steps [T,U,2] (|step| <= V tau): clamped cumulative sums."""
@@ -118,10 +119,36 @@ class Objective:
             return xy.new_zeros(())
         diff = xy.unsqueeze(2) - xy.unsqueeze(1)
         dist = torch.sqrt((diff * diff).sum(-1) + 1e-9)
-        iu = torch.triu_indices(u, u, 1)
         limit = (1 + COLLISION_MARGIN) * self.s.min_distance
-        short = torch.relu(limit - dist[:, iu[0], iu[1]]) / max(self.s.min_distance, 1e-9)
+        short = torch.relu(limit - dist[:, self.pairs[0], self.pairs[1]]) / max(
+            self.s.min_distance, 1e-9
+        )
         return (short * short).sum()
+
+
+class Adam:
+    """torch.optim.Adam's update (default betas and eps, no weight decay) in the same
+    arithmetic, op for op as its foreach path on CPU, so that the iterates are bit for bit
+    torch's: without the optimizer's per-step bookkeeping, which on these small tensors costs
+    about as much as the update itself. `step(grads)` takes the gradients of `params`."""
+
+    BETA1, BETA2, EPS = 0.9, 0.999, 1e-8
+
+    def __init__(self, params: list[torch.Tensor], lrs: list[float]) -> None:
+        self.params, self.lrs, self.t = params, lrs, 0
+        self.m = [torch.zeros_like(p) for p in params]
+        self.v = [torch.zeros_like(p) for p in params]
+
+    @torch.no_grad()
+    def step(self, grads: tuple[torch.Tensor, ...]) -> None:
+        self.t += 1
+        # torch counts steps in a float tensor and raises the betas to its value.
+        bc1, bc2 = 1 - self.BETA1 ** float(self.t), 1 - self.BETA2 ** float(self.t)
+        for p, g, m, v, lr in zip(self.params, grads, self.m, self.v, self.lrs, strict=True):
+            m.lerp_(g, 1 - self.BETA1)
+            v.mul_(self.BETA2).addcmul_(g, g, value=1 - self.BETA2)
+            denom = v.sqrt().div_(bc2**0.5).add_(self.EPS)
+            p.addcdiv_(m, denom, value=(lr / bc1) * -1)
 
 
 def _steps_of(xy: np.ndarray, uav_start: np.ndarray) -> np.ndarray:
@@ -164,20 +191,15 @@ def gradient_block(
     power = torch.tensor(np.clip(links.power, 0.0, 1.0), requires_grad=True)
     served = torch.as_tensor(links.served)
     mask = objective.link_mask(served)  # the matching stays: its mask is made once
-    groups = [{"params": [steps], "lr": lr_m}]
-    if rules.free_power:
-        groups.append({"params": [power], "lr": lr_power})
-    # foreach: the same steps as the default loop over tensors, in fewer calls.
-    optimizer = torch.optim.Adam(groups, foreach=True)
+    params, lrs = ([steps, power], [lr_m, lr_power]) if rules.free_power else ([steps], [lr_m])
+    optimizer = Adam(params, lrs)
     best, best_value = links, exact_value(scenario, links, uav_start, users, rules)
     best_value = best_value[0] if best_value[1] else -math.inf
     for i in range(iterations):
-        optimizer.zero_grad()
         xy = objective.positions(steps)
         gamma_f = objective.value(objective.rates(xy, served, power, mask)) / 1e9
         loss = -gamma_f + COLLISION_WEIGHT * objective.collision_penalty(xy)
-        loss.backward()
-        optimizer.step()
+        optimizer.step(torch.autograd.grad(loss, params))
         _project_steps(steps, limit)
         with torch.no_grad():
             power.clamp_(0.0, 1.0)

@@ -578,3 +578,23 @@ def test_the_bounds_partitions_cover_every_distance_and_power(area):
         ladder = power_edges(boxes)
         assert len(ladder) == boxes + 1 and ladder[0] == 0.0 and ladder[-1] == 1.0
         assert (np.diff(ladder) > 0).all()
+
+
+def test_refinement_adam_is_torchs_adam_bit_for_bit():
+    # The gradient block's own Adam: the iterates (and so the plans) of torch.optim.Adam.
+    from solvers.refine import Adam
+
+    gen = torch.Generator().manual_seed(0)
+    ours = [torch.randn(6, 2, 2, dtype=torch.float64, generator=gen), torch.rand(6, 2).double()]
+    theirs = [p.clone().requires_grad_(True) for p in ours]
+    adam = Adam(ours, [0.5, 0.02])
+    reference = torch.optim.Adam(
+        [{"params": [theirs[0]], "lr": 0.5}, {"params": [theirs[1]], "lr": 0.02}], foreach=True
+    )
+    for _ in range(60):
+        grads = [torch.randn(p.shape, dtype=torch.float64, generator=gen) for p in ours]
+        adam.step(tuple(grads))
+        for p, g in zip(theirs, grads, strict=True):
+            p.grad = g.clone()
+        reference.step()
+    assert all(torch.equal(a, b.detach()) for a, b in zip(ours, theirs, strict=True))
