@@ -251,11 +251,6 @@ class InputConfig:
     own_service: bool = False
     """append a GU's own service: its average throughput (normalized as the UAVs see it) and
     whether it was served in the last slot, which a GU knows on board from what it sent"""
-    state_shares: bool = False
-    """append to the mixer's state each GU's share of the GUs' mean average throughput (the
-    ratio Jain's index is built from, 1 where all are served alike): the state's averages
-    alone are small beside its other features (std 0.04 under random play); the state is
-    seen in training only, so an agent on board is unchanged"""
     relative_scale: str = "area"
     """divide relative positions by the area (the observation's own scale) or by the sense
     range (in [-1, 1])"""

@@ -8,8 +8,7 @@ forecast), its coverage (the share of the area it has never had in sensing range
 such spot's relative x and y), its memory of the other UAVs (met once, last-seen relative x
 and y, slots since), the shares of GUs never seen and UAVs never met; GU: observation,
 agent id (M), t/T, its own service (its average throughput, served in the last slot or not).
-The mixer's state gets t/T appended when `time` is on, then each GU's share of the mean
-average throughput when `state_shares` is on. Everything here is what an agent holds
+The mixer's state gets t/T appended when `time` is on. Everything here is what an agent holds
 on board: its index, the clock, its last move, what it saw before and what it sent.
 `AgentInputs.layouts` names every segment of each input (`env.observations.VectorLayout`),
 so that networks reading entities (`marl.networks.EntityQNetwork`) take their slices from it.
@@ -104,8 +103,7 @@ class AgentInputs:
         }
         self.uav_dim = self.layouts["uav"].dim
         self.user_dim = self.layouts["user"].dim
-        self.state_dim = env.state_dim + int(inputs.time) + m * inputs.state_shares
-        self.average = self.layout.state["average"]
+        self.state_dim = env.state_dim + int(inputs.time)
         self.relative = s.area / s.sense_range if inputs.relative_scale == "sense" else None
         self.cells = torch.from_numpy(cover_cells())  # [C, 2], area units
         self.reset(env.num_envs)
@@ -154,18 +152,9 @@ class AgentInputs:
         obs = {"uav": torch.cat(uav, -1)}
         if n_user:
             obs["user"] = torch.cat(user, -1)
-        state = [out.state] + [time] * inputs.time
-        if inputs.state_shares:
-            state.append(self._shares(out.state[:, self.average]))
+        state = torch.cat([out.state, time], -1) if inputs.time else out.state
         self.t += 1
-        return obs, torch.cat(state, -1) if len(state) > 1 else out.state
-
-    @staticmethod
-    def _shares(average: torch.Tensor) -> torch.Tensor:
-        """Each GU's average over the GUs' mean [B, M] (all 1 before anyone is served): the
-        ratios whose spread Jain's index (eq. (8)) measures, at the scale of one."""
-        mean = average.mean(-1, keepdim=True)
-        return torch.where(mean > 0, average / mean.clamp(min=1e-12), torch.ones_like(average))
+        return obs, state
 
     def _remember(self, uav_obs: torch.Tensor) -> torch.Tensor:
         """The memory input of slot t: each UAV's last sight of each GU, taken in now. Per GU:

@@ -41,29 +41,6 @@ def test_last_move_time_and_agent_id_are_appended_in_order(tiny):
     assert obs["user"].shape[-1] == env.user_obs_dim + tiny.num_users + 1
 
 
-def test_state_shares_are_each_gus_average_over_the_mean(tiny):
-    env = UplinkEnv(tiny, num_envs=2, dtype=torch.float64)
-    inputs = AgentInputs(env, InputConfig(time=True, state_shares=True))
-    m = tiny.num_users
-    assert inputs.state_dim == env.state_dim + 1 + m
-    obs, state = inputs.observe(env.reset(seed=0))
-    assert torch.equal(state[:, -m:], torch.ones(2, m))  # nobody served yet: all alike
-    assert torch.equal(obs["uav"][..., : env.uav_obs_dim], env.reset(seed=0).uav_obs)
-    inputs.reset(2)
-    inputs.observe(env.reset(seed=0))
-    top = env.layout.num_user_actions - 1  # the last UAV at the top level (TAPC)
-    for _ in range(3):
-        out = env.step(torch.zeros(2, 2, dtype=torch.long), torch.full((2, m), top))
-        _, state = inputs.observe(out)
-    average = out.state[:, env.obs_layout.state["average"]]
-    assert average.std(-1).min() > 0  # the GUs are served unequally: the shares tell them apart
-    expected = average / average.mean(-1, keepdim=True)
-    assert torch.allclose(state[:, -m:], expected) and torch.equal(
-        state[:, : env.state_dim], out.state
-    )
-    assert state[:, -m:].mean(-1).tolist() == pytest.approx([1.0, 1.0])
-
-
 def test_relative_positions_scaled_by_the_sense_range_on_request(tiny):
     s = tiny.replace(
         sense_range=150.0,
@@ -128,8 +105,7 @@ def test_an_agent_taking_fewer_inputs_reads_its_own_within_every_input(tiny):
     # Relative positions in sense-range units, so that a scale lost on the way would show.
     scales = [dataclasses.replace(m, relative_scale="sense") for m in members]
     every = union_inputs(scales)
-    agents_own = {f: f != "state_shares" for f in BOOL_INPUTS}  # the state is not an input
-    assert every == InputConfig(**agents_own, relative_scale="sense")
+    assert every == InputConfig(**{f: True for f in BOOL_INPUTS}, relative_scale="sense")
     env = UplinkEnv(tiny, num_envs=3)
     built = [AgentInputs(env, c) for c in [every, *scales]]
     reads = [

@@ -13,8 +13,7 @@ RECIPES = sorted((ROOT / "configs").glob("*.yaml"))
 # Recipes of a budget rather than of a shipped checkpoint (docs/results.md, "Time to quality").
 UNSHIPPED = {
     "hc_qmix_tapc_30min",
-    "hc_qmix_tapc_30min_shares",
-    "hc_qmix_tapc_30min_shares_bonus",
+    "hc_qmix_tapc_30min_bonus",
 }
 SHIPPED = [p for p in RECIPES if p.stem not in UNSHIPPED]
 
