@@ -150,14 +150,6 @@ class LearnerConfig:
     the policy that is validated, kept in best.pt, evaluated and deployed is the mean of the
     online agents' weights after every update since (stochastic weight averaging; collection
     still uses the online networks; value-decomposition family)"""
-    least_served_bonus: float = 0.0
-    """0 = none; > 0 = each training slot's reward gains this weight times the bits (in the
-    reward's unit) of the GU with the lowest running average before the slot: exploration
-    toward the GU the team leaves behind. Training only: validation, the checkpoints' scores
-    and every evaluation use the model's reward"""
-    least_served_bonus_slots: int = 0
-    """with --least-served-bonus, the weight falls linearly to 0 over this many collected
-    slots, so that the policy is trained on the model's reward at the end"""
 
     def validate(self, algo: str) -> None:
         at_least_one(self, ("hidden", "buffer_episodes", "batch_episodes"))
@@ -193,10 +185,6 @@ class LearnerConfig:
             raise ValueError(f"--lr-anneal-slots: must be >= 0, got {self.lr_anneal_slots}")
         if self.lr_anneal_slots and not 0 < self.lr_end <= self.lr:
             raise ValueError(f"--lr-end: must be in (0, --lr = {self.lr}], got {self.lr_end}")
-        if self.least_served_bonus < 0:
-            raise ValueError(f"--least-served-bonus: must be >= 0, got {self.least_served_bonus}")
-        if self.least_served_bonus and self.least_served_bonus_slots <= 0:
-            raise ValueError("--least-served-bonus-slots: must be > 0 with --least-served-bonus")
         if self.average_from_slots < 0:
             raise ValueError(f"--average-from-slots: must be >= 0, got {self.average_from_slots}")
         ignored = {

@@ -66,20 +66,6 @@ def build_learner(config: TrainConfig, env: UplinkEnv, inputs: AgentInputs):
     return ValueDecompositionLearner(agents, mixer, config.learner)
 
 
-def least_served_bits(state: torch.Tensor, env: UplinkEnv) -> torch.Tensor:
-    """Each slot's bits [B, T] (in the reward's unit) of the GU with the lowest running
-    average before it (ties share), from the states [B, T+1, S] of whole episodes: the
-    averages there are the cumulative bits over t (eq. (8)'s avg_t), so the slot's bits are
-    the difference of t x avg_t."""
-    s = env.scenario
-    average = state[..., env.obs_layout.state["average"]].double() * s.throughput_norm
-    t = torch.arange(average.shape[1], dtype=average.dtype, device=average.device)
-    bits = torch.diff(average * t.view(1, -1, 1), dim=1)  # [B, T, M]
-    before = average[:, :-1]
-    least = (before == before.amin(-1, keepdim=True)).to(bits.dtype)
-    return ((bits * least).sum(-1) / least.sum(-1) * s.reward_scale).to(state.dtype)
-
-
 def linear(start: float, end: float, slots: int, over: int) -> float:
     """A schedule by collected slots: from start to end linearly over `over` slots, then end."""
     frac = min(slots / max(over, 1), 1.0)
@@ -154,13 +140,6 @@ class Trainer:
         learn = self.config.learner
         return linear(learn.lr, learn.lr_end, slots, learn.lr_anneal_slots)
 
-    def least_served_weight(self, slots: int) -> float:
-        """The weight of the least-served GU's bits in the training reward after `slots`."""
-        learn = self.config.learner
-        if not learn.least_served_bonus:
-            return 0.0
-        return linear(learn.least_served_bonus, 0.0, slots, learn.least_served_bonus_slots)
-
     # ----------------------------------------------------------------- checkpoints
     def state_dict(self) -> dict[str, Any]:
         return {
@@ -221,9 +200,6 @@ class Trainer:
             epsilon=lambda t: self.epsilon(base_slots + t * k),
             generator=self.generator,
         )
-        weight = self.least_served_weight(base_slots)
-        if weight:
-            batch.reward += weight * least_served_bits(batch.state, self.env)
         self.buffer.add(batch)
         self.counters["collections"] += 1
         self.counters["episodes"] += k

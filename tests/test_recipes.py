@@ -11,10 +11,7 @@ from .conftest import ROOT, run_module
 
 RECIPES = sorted((ROOT / "configs").glob("*.yaml"))
 # Recipes of a budget rather than of a shipped checkpoint (docs/results.md, "Time to quality").
-UNSHIPPED = {
-    "hc_qmix_tapc_30min",
-    "hc_qmix_tapc_30min_bonus",
-}
+UNSHIPPED = {"hc_qmix_tapc_30min"}
 SHIPPED = [p for p in RECIPES if p.stem not in UNSHIPPED]
 
 

@@ -7,10 +7,9 @@ import numpy as np
 import pytest
 import torch
 
-from env import UplinkEnv
 from marl.checkpoint import load_checkpoint
 from marl.execution import load_policy
-from marl.trainer import Trainer, least_served_bits
+from marl.trainer import Trainer
 
 from .conftest import (
     run_module,
@@ -47,41 +46,6 @@ def test_the_learning_rate_falls_linearly_to_lr_end_over_the_anneal(tmp_path):
     # Two collections: the last updates ran at the rate of the 160 slots collected by then.
     lr = load_checkpoint(tmp_path / "run" / "checkpoint.pt")["optimizer"]["param_groups"][0]["lr"]
     assert lr == pytest.approx(trainer.learning_rate(160)) and lr < 1e-3
-
-
-def test_the_least_served_bonus_is_the_bits_of_the_gu_left_behind(tiny):
-    env = UplinkEnv(tiny, num_envs=3, dtype=torch.float64)
-    out, states, bits = env.reset(seed=0), [], []
-    gen = torch.Generator().manual_seed(0)
-    cumulative = torch.zeros(3, tiny.num_users, dtype=torch.float64)
-    for _ in range(tiny.horizon):
-        states.append(out.state)
-        uav = torch.randint(0, env.layout.num_uav_actions, (3, tiny.num_uavs), generator=gen)
-        user = torch.randint(0, env.layout.num_user_actions, (3, tiny.num_users), generator=gen)
-        out = env.step(uav, user)
-        slot_bits = out.info["rates"] * tiny.slot
-        # The GU(s) with the least cumulative throughput before the slot (all alike at first).
-        least = cumulative == cumulative.amin(-1, keepdim=True)
-        bits.append((slot_bits * least).sum(-1) / least.sum(-1) * tiny.reward_scale)
-        cumulative = cumulative + slot_bits
-    states.append(out.state)
-    got = least_served_bits(torch.stack(states, 1), env)
-    assert torch.allclose(got, torch.stack(bits, 1), rtol=1e-9, atol=1e-15)
-    assert got.gt(0).any() and (got < torch.stack(bits, 1).max()).any()
-
-
-def test_the_least_served_bonus_is_added_in_training_and_falls_to_nothing(tmp_path):
-    with_bonus = Trainer(
-        small_config(tmp_path, least_served_bonus=0.5, least_served_bonus_slots=160)
-    )
-    assert [with_bonus.least_served_weight(s) for s in (0, 80, 160, 400)] == [0.5, 0.25, 0, 0]
-    plain = Trainer(small_config(tmp_path / "plain"))
-    with_bonus.collect(), plain.collect()  # the same networks and seed: the same episodes
-    n = with_bonus.config.run.num_envs
-    assert torch.equal(with_bonus.buffer.state[:n], plain.buffer.state[:n])
-    bonus = 0.5 * least_served_bits(plain.buffer.state[:n], plain.env)
-    assert bonus.gt(0).any()
-    assert torch.allclose(with_bonus.buffer.reward[:n], plain.buffer.reward[:n] + bonus)
 
 
 def test_entity_training_keeps_the_best_snapshot_and_it_loads(tmp_path):
@@ -130,8 +94,6 @@ def test_entity_training_keeps_the_best_snapshot_and_it_loads(tmp_path):
             "--gu-head per_uav: the GU actions of --scheme tpc name no UAV",
         ),
         (("--agent", "entity", "--gu-head", "pointer"), "--gu-head: unknown value 'pointer'"),
-        (("--least-served-bonus", "0.5"), "--least-served-bonus-slots: must be > 0 with"),
-        (("--least-served-bonus", "-1"), "--least-served-bonus: must be >= 0, got -1.0"),
     ],
 )
 def test_bad_learning_options_are_one_line_and_leave_no_run(tmp_path, args, message):
