@@ -56,7 +56,9 @@ REACH_ROUNDS, REACH_BOXES = 10, 6  # the same, in each slot before the UAVs reac
 REACH_LEAVES = 100_000  # initial leaves at most for those slots' bounds
 MAX_TABLE = 5_000_000  # floats of one set size's interference table (`whole_set_boxes`)
 PROGRESS_SECONDS = 5.0  # at most this long between progress lines
-LEAVES_PER_ROUND = 2048
+LEAVES_PER_ROUND = 2048  # cuts per round at least; more where there are many leaves:
+CUT_SHARE = 64  # 1 / this of the initial leaves, so that a round's cuts pay for its upkeep
+MAX_CUTS = 3_600_000  # cuts in all at most (about 40 s at u5m10 on this project's machine)
 GAP_TOLERANCE = 1e-3  # stop cutting once the bound is this close to the best plan found
 MAX_BOXES = 1_000_000  # (set, box) pairs per slot at most for the interference bound
 CHUNK = 1_000_000  # (set, box, interval) triples evaluated at once (memory, not results)
@@ -257,10 +259,14 @@ class _Leaves:
 
 
 def _refined(groups: list[_Leaves], rounds: int, report: _Reporter, unit: float) -> None:
-    """Spend `rounds` rounds of `LEAVES_PER_ROUND` cuts, each on the group (set size) whose
-    largest bound is largest, pruning by the best plan found (`_hover_values`) and stopping
-    once the largest bound is within `GAP_TOLERANCE` of it; `unit` turns bit/s/Hz into the
-    reported Mbit/s."""
+    """Spend up to `rounds` rounds of cuts, each on the group (set size) whose largest bound
+    is largest, pruning by the best plan found (`_hover_values`) and stopping once the
+    largest bound is within `GAP_TOLERANCE` of it or `MAX_CUTS` are spent. A round cuts
+    `LEAVES_PER_ROUND` leaves, or 1 / `CUT_SHARE` of the initial ones where that is more: a
+    round's sorting and bookkeeping grow with the leaves, so many leaves need many cuts a
+    round to refine as far. `unit` turns bit/s/Hz into the reported Mbit/s."""
+    cuts = max(LEAVES_PER_ROUND, sum(len(g.value) for g in groups) // CUT_SHARE)
+    rounds = min(rounds, max(1, MAX_CUTS // cuts))
     for done in range(rounds):
         plan = max(g.best_plan for g in groups)
         for g in groups:
@@ -268,7 +274,7 @@ def _refined(groups: list[_Leaves], rounds: int, report: _Reporter, unit: float)
         group = max(groups, key=_Leaves.top)
         if len(group.value) == 0 or group.top() <= plan * (1.0 + GAP_TOLERANCE):
             return
-        group.refine(LEAVES_PER_ROUND)
+        group.refine(cuts)
         report(f"round {done + 1}: a slot at most {max(g.top() for g in groups) * unit:.1f} Mbit/s")
 
 

@@ -393,6 +393,22 @@ def test_cutting_the_power_boxes_lowers_the_bound_to_within_its_tolerance_of_a_p
     assert refined < 0.97 * initial  # the initial boxes alone are 5% above
 
 
+def test_larger_rounds_of_cuts_and_the_cut_budget_only_stop_the_bound_falling(tiny, monkeypatch):
+    # Cuts a round from the share of the initial leaves (here every leaf, then a third), and
+    # the budget of cuts in all: fewer cuts leave a bound above the one of more, never below.
+    import solvers.bound as bound
+
+    default, _ = bound.interference_slot_bound(tiny)
+    monkeypatch.setattr(bound, "LEAVES_PER_ROUND", 1)
+    monkeypatch.setattr(bound, "CUT_SHARE", 3)
+    wide, _ = bound.interference_slot_bound(tiny)
+    monkeypatch.setattr(bound, "MAX_CUTS", 1)  # one round of a third of the leaves
+    one_round, _ = bound.interference_slot_bound(tiny)
+    initial, _ = bound.interference_slot_bound(tiny, rounds=0)
+    assert default <= wide * (1 + 2 * bound.GAP_TOLERANCE) and wide < one_round
+    assert one_round < initial  # one round of cuts already lowers it
+
+
 def test_sets_bounded_through_their_subsets_stay_above_the_whole_set_bound(monkeypatch):
     """Where the sets of U GUs are too many to bound whole, bound 2 bounds them through their
     q-subsets: a relaxation of the whole-set bound (so never below it, which itself holds
