@@ -75,27 +75,18 @@ def main() -> None:
         finally:
             subprocess.run(["git", "worktree", "remove", "--force", str(old)], cwd=ROOT)
     rev, here = (statistics.mean(r[k] for r in rows) for k in ("rev_s", "here_s"))
-    print(
-        json.dumps(
-            {
-                "rev": args.rev,
-                "command": command,
-                "rows": rows,
-                "rev_mean_s": round(rev, 2),
-                "here_mean_s": round(here, 2),
-                "here_over_rev": round(here / rev, 3),
-                **(
-                    {
-                        "value": args.value,
-                        "lower_here": [r["seed"] for r in rows if r["here_value"] < r["rev_value"]],
-                    }
-                    if args.value
-                    else {}
-                ),
-            },
-            indent=2,
-        )
-    )
+    summary = {
+        "rev": args.rev,
+        "command": command,
+        "rows": rows,
+        "rev_mean_s": round(rev, 2),
+        "here_mean_s": round(here, 2),
+        "here_over_rev": round(here / rev, 3),
+    }
+    if args.value:
+        summary["value"] = args.value
+        summary["lower_here"] = [r["seed"] for r in rows if r["here_value"] < r["rev_value"]]
+    print(json.dumps(summary, indent=2))
 
 
 if __name__ == "__main__":
