@@ -25,7 +25,7 @@ from marl.deploy import NumpyAgent, NumpyEnsemble
 from marl.execution import Policy, check_compatible, load_policy, local_rule_plans, rollout_plans
 from marl.inputs import cover_cells
 from marl.policy import members_of
-from policies.interface import PolicyError, load_factory, make_policy
+from policies.interface import KINDS, PolicyError, load_factory, make_policy
 from policies.local_rule import LocalRulePolicy
 from policies.play import play_policy
 
@@ -190,6 +190,9 @@ class CheckpointPolicy:
 
 # The format of an exported MLP policy (`experiments.benchmarl` writes one).
 MLP_FORMAT = "uav-uplink/mlp-policy/1"
+# How an exported MLP's agent turns its outputs into an action: the best one (Q-values, or a
+# policy's mode) or a draw from the softmax of its logits.
+DECISIONS = ("greedy", "sample")
 ACTIVATIONS = {
     "tanh": np.tanh,
     "relu": lambda x: np.maximum(x, 0.0),
@@ -198,16 +201,25 @@ ACTIVATIONS = {
 
 
 def save_mlp_policy(
-    path, scenario: Scenario, scheme: str, groups: dict, activation: str, training: dict
+    path,
+    scenario: Scenario,
+    scheme: str,
+    groups: dict,
+    activation: str,
+    training: dict,
+    decide: str = "greedy",
 ) -> None:
     """Write an MLP policy: per agent group ("uav", "user") its layers [(W [out, in], b)],
-    one network for the group (`shared`) or a leading agent axis, then greedy on the output."""
+    one network for the group (`shared`) or a leading agent axis, then `decide` on the output
+    (DECISIONS)."""
     import torch
 
     from env.scenario import to_dict
 
     if activation not in ACTIVATIONS:
         raise ValueError(f"activation {activation!r}: allowed {', '.join(ACTIVATIONS)}")
+    if decide not in DECISIONS:
+        raise ValueError(f"decide {decide!r}: allowed {', '.join(DECISIONS)}")
     tensors = {
         g: {
             "layers": [(torch.as_tensor(w), torch.as_tensor(b)) for w, b in v["layers"]],
@@ -220,6 +232,7 @@ def save_mlp_policy(
         "scheme": scheme,
         "scenario": to_dict(scenario),
         "activation": activation,
+        "decide": decide,
         "groups": tensors,
         "training": training,
     }
@@ -242,11 +255,11 @@ def read_mlp_policy(path) -> dict | None:
 
 
 class _MlpAgent:
-    def __init__(self, layers, activation) -> None:
+    def __init__(self, layers, activation, rng: np.random.Generator | None = None) -> None:
         self.layers = [
             (np.asarray(w, np.float32).T.copy(), np.asarray(b, np.float32)) for w, b in layers
         ]
-        self.activation = activation
+        self.activation, self.rng = activation, rng
 
     def reset(self) -> None:
         pass
@@ -257,14 +270,23 @@ class _MlpAgent:
             x = x @ w + b
             if k < len(self.layers) - 1:
                 x = self.activation(x)
-        return int(np.where(avail, x, -np.inf).argmax())
+        x = np.where(avail, x, -np.inf)
+        if self.rng is None:
+            return int(x.argmax())
+        # A draw from softmax(logits) over the available actions, by its inverse CDF.
+        p = np.cumsum(np.exp(x - x.max()))
+        return int(min(np.searchsorted(p, self.rng.random() * p[-1], side="right"), len(p) - 1))
 
 
 class MlpPolicy:
-    """An exported MLP policy (`save_mlp_policy`): each agent greedy on its network's output
-    for its own observation; it observes with the sensing range it was trained with."""
+    """An exported MLP policy (`save_mlp_policy`): each agent decides on its network's output
+    for its own observation, greedy or by a draw from the softmax of its logits (`decide`,
+    DECISIONS: a policy-gradient actor's trained policy is the stochastic one); it observes
+    with the sensing range it was trained with. Each agent draws from a generator of its own,
+    seeded by `seed`, its kind, its index and its episode count, so a run of episodes plays
+    the same every time."""
 
-    def __init__(self, payload: dict, path: str | None = None) -> None:
+    def __init__(self, payload: dict, path: str | None = None, seed: int = 0) -> None:
         from env.scenario import from_dict
 
         self.path, self.scheme = path, payload["scheme"]
@@ -272,13 +294,21 @@ class MlpPolicy:
         self.sense_range = self.trained_on.sense_range
         self.groups, self.training = payload["groups"], payload.get("training", {})
         self.activation = ACTIVATIONS[payload["activation"]]
+        self.decide = payload.get("decide", "greedy")
+        if self.decide not in DECISIONS:
+            raise ValueError(f"decide {self.decide!r}: allowed {', '.join(DECISIONS)}")
+        self.seed, self.episodes = seed, {}
 
     def agent(self, kind: str, index: int) -> _MlpAgent:
         group = self.groups[kind]
         layers = group["layers"]
         if not group["shared"]:
             layers = [(w[index], b[index]) for w, b in layers]
-        return _MlpAgent(layers, self.activation)
+        rng = None
+        if self.decide == "sample":
+            episode = self.episodes[kind, index] = self.episodes.get((kind, index), -1) + 1
+            rng = np.random.default_rng([self.seed, KINDS.index(kind), index, episode])
+        return _MlpAgent(layers, self.activation, rng)
 
 
 def distributed_policy(

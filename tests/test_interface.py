@@ -297,3 +297,40 @@ def test_evaluate_plays_a_users_policy_and_refuses_a_bad_one_writing_nothing(tmp
     assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1
     assert "policy bad: uav 0 at slot 0 returned 7.0 (float); expected an int" in proc.stderr
     assert not out.exists()
+
+
+def test_an_exported_actor_that_samples_draws_from_its_softmax_and_replays(tiny, tmp_path):
+    """`decide: sample`: each agent's draws follow the softmax of its logits over the available
+    actions (a chi-square bound at p = 1e-4), each agent and episode with a stream of its own,
+    the same on every run."""
+    from marl.onboard import MlpPolicy, read_mlp_policy, save_mlp_policy
+
+    rng = np.random.default_rng(0)
+    dim, actions = 6, 5
+    layers = [(rng.normal(size=(8, dim)), rng.normal(size=8))]
+    layers.append((rng.normal(size=(actions, 8)), rng.normal(size=actions)))
+    groups = {"uav": {"layers": layers, "shared": True}}
+    save_mlp_policy(tmp_path / "p.pt", tiny, "tapc", groups, "relu", {}, decide="sample")
+    payload = read_mlp_policy(tmp_path / "p.pt")
+    obs = rng.uniform(-1, 1, dim).astype(np.float32)
+    avail = np.array([True, True, False, True, True])
+    hidden = np.maximum(layers[0][0].astype(np.float32) @ obs + layers[0][1], 0)
+    logits = np.where(avail, layers[1][0] @ hidden + layers[1][1], -np.inf)
+    expected = np.exp(logits - logits.max()) / np.exp(logits - logits.max()).sum()
+
+    def draws(policy, index, n=4000):
+        agent = policy.agent("uav", index)
+        return np.array([agent.act(obs, avail, None) for _ in range(n)])
+
+    first = draws(MlpPolicy(payload), 0)
+    counts = np.bincount(first, minlength=actions)
+    assert counts[2] == 0  # an unavailable action is never drawn
+    keep = avail & (expected * len(first) > 5)
+    chi2 = ((counts[keep] - len(first) * expected[keep]) ** 2 / (len(first) * expected[keep])).sum()
+    assert chi2 < 23.5  # the chi-square 1e-4 quantile at 4 degrees of freedom (or fewer)
+    again = MlpPolicy(payload)
+    assert np.array_equal(draws(again, 0), first)  # the same seed: the same draws
+    assert not np.array_equal(draws(again, 0), first)  # the next episode: new draws
+    assert not np.array_equal(draws(MlpPolicy(payload), 1), first)  # another agent: its own
+    payload["decide"] = "greedy"
+    assert set(draws(MlpPolicy(payload), 0, 20)) == {int(np.argmax(logits))}
