@@ -1,15 +1,17 @@
 """BenchMARL's algorithms on the paper's system: train one, export its policy, score it.
 
     python -m experiments.benchmarl --algorithm mappo|ippo|qmix|vdn|iql [--scenario S]
-        [--scheme tapc] [--minutes M | --frames N] [--seed K] [--out DIR]
+        [--scheme tapc] [--config R.yaml] [--minutes M | --frames N] [--seed K] [--out DIR]
 
 BenchMARL (the `benchmarl` extra) trains on `env.torchrl_env.UplinkTorchRLEnv` (train layouts)
 through `UplinkTask`, with its published defaults (its YAML configs: MLP agents of 256 x 256
-cells, its learning rates and batch sizes) and the team reward: BenchMARL gives every agent
-the shared reward, and its reward-sum transform reads the env's one `reward`. BenchMARL's QMIX
+cells, its learning rates and batch sizes) or the settings a recipe (`--config`,
+`load_library_recipe`) changes, and the team reward: BenchMARL gives every agent the shared
+reward, and its reward-sum transform reads the env's one `reward`. BenchMARL's QMIX
 mixes within each agent group (UAVs, GUs), not over every agent as HC-QMIX does. The trained
 agents' networks are exported to `DIR/policy.pt` (`marl.onboard.MlpPolicy`, numpy, no torch
-needed on board), which every command plays like any policy:
+needed on board; MAPPO's and IPPO's agents draw from their actors' softmax, as trained, the
+Q-learners' are greedy: `--decide`), which every command plays like any policy:
 
     python -m marl.evaluate --policy mappo=DIR/policy.pt --episodes 100 --seed 1000
     ./run.sh main --policy mappo=DIR/policy.pt
@@ -20,15 +22,25 @@ BenchMARL's own logs (CSV) go to `DIR/benchmarl/`.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from cli import ArgumentParser, add_fields, run_cli
 
 ALGORITHMS = ("mappo", "ippo", "qmix", "vdn", "iql")
+# The actor-critic algorithms, whose trained policy is the stochastic one (the others learn
+# Q-values and act greedily on them).
+POLICY_GRADIENT = ("mappo", "ippo")
+# Experiment fields the runner sets itself (its flags, its logging and export).
+RUNNER_SETTINGS = (
+    "loggers", "create_json", "render", "save_folder", "checkpoint_at_end", "max_n_frames",
+    "max_n_iters", "restore_file", "sampling_device", "train_device", "buffer_device",
+)  # fmt: skip
 
 
 @dataclasses.dataclass(frozen=True)
@@ -49,6 +61,11 @@ class BenchmarlRun:
     """stop after this many agent-team slots (BenchMARL's max_n_frames); default 3,000,000"""
     out: str = "runs/benchmarl"
     """folder for policy.pt and BenchMARL's logs"""
+    config: str | None = None
+    """recipe YAML: settings changed from BenchMARL's defaults (load_library_recipe)"""
+    decide: str | None = None
+    """the exported agents' decisions: sample (from the actor's softmax; the default for
+    mappo, ippo) or greedy (the default for the Q-learners)"""
     envs: int | None = None
     """episodes collected at once (default: as many as BenchMARL's frames per batch hold)"""
     eval_every_frames: int | None = None
@@ -67,6 +84,111 @@ class BenchmarlRun:
             value = getattr(self, name)
             if value is not None and value < 1:
                 raise ValueError(f"--{name.replace('_', '-')}: must be >= 1, got {value}")
+        from marl.onboard import DECISIONS  # here: it imports torch, which --help need not
+
+        if self.decide is not None and self.decide not in DECISIONS:
+            raise ValueError(
+                f"--decide: unknown value {self.decide!r}; allowed: {', '.join(DECISIONS)}"
+            )
+        self.recipe  # noqa: B018 (read and checked before any training)
+
+    @functools.cached_property
+    def recipe(self) -> dict[str, dict[str, Any]]:
+        """The recipe's settings by group ({} without `config`), read once."""
+        return load_library_recipe(self.config, self.algorithm) if self.config else {}
+
+    @property
+    def decision(self) -> str:
+        """How the exported agents decide (`decide`, or the algorithm's own way)."""
+        return self.decide or ("sample" if self.algorithm in POLICY_GRADIENT else "greedy")
+
+
+def load_library_recipe(path: str | Path, algorithm: str) -> dict[str, dict[str, Any]]:
+    """A BenchMARL recipe (`configs/benchmarl/*.yaml`): the settings it changes from
+    BenchMARL's published defaults, in groups `algorithm` (fields of the algorithm's config,
+    e.g. MappoConfig), `experiment` (ExperimentConfig: lr, gamma, batch sizes, epochs, ...;
+    not those the runner sets), `model` (num_cells, activation: the agents' and the critic's
+    MLP) and `task` (reward_scale: the team reward times this, as BenchMARL learns it; the
+    scores are the evaluator's, unscaled). An unknown group or setting, or a value of the
+    wrong type, is an error naming it, the file and what is allowed."""
+    from benchmarl.experiment import ExperimentConfig
+
+    from marl.config import read_recipe_file
+
+    path = Path(path)
+    data = read_recipe_file(path)
+    groups = {
+        "algorithm": _fields(_algorithm_config(algorithm)),
+        "experiment": {
+            name: kind
+            for name, kind in _fields(ExperimentConfig).items()
+            if name not in RUNNER_SETTINGS
+        },
+        # The agents' and the critic's MLP (widths, activation by its torch.nn name).
+        "model": {"num_cells": list, "activation": str},
+        "task": {"reward_scale": float},
+    }
+    if not isinstance(data, dict) or set(data) - set(groups):
+        extra = sorted(set(data) - set(groups)) if isinstance(data, dict) else [type(data).__name__]
+        raise ValueError(
+            f"--config {path}: unknown group {extra[0]!r}; allowed: {', '.join(groups)}"
+        )
+    for group, values in data.items():
+        if not isinstance(values, dict):
+            raise ValueError(f"--config {path}: {group} must be a mapping of settings")
+        for name, value in values.items():
+            if name not in groups[group]:
+                allowed = ", ".join(sorted(groups[group]))
+                raise ValueError(
+                    f"--config {path}: {group}.{name} is not a setting; allowed: {allowed}"
+                )
+            kind = groups[group][name]
+            accepted = (int, float) if kind is float else kind  # YAML writes 1.0 as 1 too
+            if not isinstance(value, accepted) or (isinstance(value, bool) and kind is not bool):
+                raise ValueError(
+                    f"--config {path}: {group}.{name} must be {kind.__name__}, got {value!r}"
+                )
+    model = data.get("model", {})
+    if "num_cells" in model and not all(isinstance(n, int) and n >= 1 for n in model["num_cells"]):
+        raise ValueError(f"--config {path}: model.num_cells must be positive integers")
+    if "activation" in model:
+        _activation(model["activation"], path)
+    scale = data.get("task", {}).get("reward_scale")
+    if scale is not None and not scale > 0:
+        raise ValueError(f"--config {path}: task.reward_scale must be > 0, got {scale}")
+    return data
+
+
+def _algorithm_config(algorithm: str):
+    from benchmarl import algorithms
+
+    return {
+        "mappo": algorithms.MappoConfig,
+        "ippo": algorithms.IppoConfig,
+        "qmix": algorithms.QmixConfig,
+        "vdn": algorithms.VdnConfig,
+        "iql": algorithms.IqlConfig,
+    }[algorithm]
+
+
+def _fields(config) -> dict[str, type]:
+    """A BenchMARL config dataclass's settings and the Python type a recipe gives each (its
+    default's type: the dataclasses annotate some as strings)."""
+    defaults = dataclasses.asdict(config.get_from_yaml())
+    return {
+        f.name: type(defaults[f.name])
+        for f in dataclasses.fields(config)
+        if type(defaults[f.name]) in (bool, int, float, str)
+    }
+
+
+def _activation(name: str, path):
+    import torch
+
+    kind = getattr(torch.nn, name, None)
+    if not (isinstance(kind, type) and issubclass(kind, torch.nn.Module)):
+        raise ValueError(f"--config {path}: model.activation {name!r} is not a torch.nn module")
+    return kind
 
 
 def train(run: BenchmarlRun, log=print):
@@ -74,7 +196,6 @@ def train(run: BenchmarlRun, log=print):
     `out/policy.pt`; (that path, BenchMARL's experiment)."""
     import benchmarl
     import torch
-    from benchmarl import algorithms
     from benchmarl.experiment import Experiment, ExperimentConfig
     from benchmarl.models.mlp import MlpConfig
 
@@ -85,14 +206,15 @@ def train(run: BenchmarlRun, log=print):
     torch.set_num_threads(run.threads)
     out = Path(run.out)
     (out / "benchmarl").mkdir(parents=True, exist_ok=True)
-    algorithm = {
-        "mappo": algorithms.MappoConfig,
-        "ippo": algorithms.IppoConfig,
-        "qmix": algorithms.QmixConfig,
-        "vdn": algorithms.VdnConfig,
-        "iql": algorithms.IqlConfig,
-    }[run.algorithm].get_from_yaml()
-    config = ExperimentConfig.get_from_yaml()
+    recipe = run.recipe
+    algorithm = dataclasses.replace(
+        _algorithm_config(run.algorithm).get_from_yaml(), **recipe.get("algorithm", {})
+    )
+    config = dataclasses.replace(ExperimentConfig.get_from_yaml(), **recipe.get("experiment", {}))
+    mlp = dict(recipe.get("model", {}))
+    if "activation" in mlp:
+        mlp["activation_class"] = _activation(mlp.pop("activation"), run.config)
+    model = dataclasses.replace(MlpConfig.get_from_yaml(), **mlp)
     config.loggers, config.create_json, config.render = ["csv"], False, False
     config.save_folder = str((out / "benchmarl").resolve())
     config.checkpoint_at_end = False
@@ -115,10 +237,13 @@ def train(run: BenchmarlRun, log=print):
     start = time.perf_counter()
     deadline = Deadline(None if run.minutes is None else start + 60 * run.minutes)
     experiment = Experiment(
-        task=UplinkTask(Path(run.scenario).stem, {"scenario": run.scenario, "scheme": run.scheme}),
+        task=UplinkTask(
+            Path(run.scenario).stem,
+            {"scenario": run.scenario, "scheme": run.scheme, **recipe.get("task", {})},
+        ),
         algorithm_config=algorithm,
-        model_config=MlpConfig.get_from_yaml(),
-        critic_model_config=MlpConfig.get_from_yaml(),
+        model_config=model,
+        critic_model_config=dataclasses.replace(model),
         seed=run.seed,
         config=config,
         callbacks=[deadline],
@@ -135,19 +260,22 @@ def train(run: BenchmarlRun, log=print):
         "seed": run.seed,
         "threads": run.threads,
         "frames": int(experiment.total_frames),
+        "recipe": recipe,
         "wall_s": wall,
         "command": "python -m experiments.benchmarl " + " ".join(sys.argv[1:]),
     }
     path = out / "policy.pt"
-    export_mlp_policy(experiment, scenario, run.scheme, training, path)
+    export_mlp_policy(experiment, scenario, run.scheme, training, path, run.decision)
     log(f"{run.algorithm}: {experiment.total_frames:,} slots in {wall / 60:.1f} min -> {path}")
     return path, experiment
 
 
-def export_mlp_policy(experiment, scenario, scheme: str, training: dict, path: Path) -> None:
+def export_mlp_policy(
+    experiment, scenario, scheme: str, training: dict, path: Path, decide: str
+) -> None:
     """Each group's trained MLP (BenchMARL's `Mlp` agents: one network shared in the group, or
-    one per agent) as `marl.onboard.MlpPolicy`'s numpy layers, greedy on its outputs (logits
-    or Q-values)."""
+    one per agent) as `marl.onboard.MlpPolicy`'s numpy layers, deciding by `decide` on its
+    outputs (logits or Q-values)."""
     from benchmarl.models.mlp import Mlp
 
     from marl.onboard import save_mlp_policy
@@ -161,7 +289,7 @@ def export_mlp_policy(experiment, scenario, scheme: str, training: dict, path: P
         names = sorted({key[0] for key in params.keys(True, True)}, key=int)
         layers = [(params[n, "weight"].numpy(), params[n, "bias"].numpy()) for n in names]
         groups[group] = {"layers": layers, "shared": bool(model.mlp.share_params)}
-    save_mlp_policy(path, scenario, scheme, groups, activation, training)
+    save_mlp_policy(path, scenario, scheme, groups, activation, training, decide)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -171,7 +299,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     add_fields(
         parser,
         BenchmarlRun,
-        types={"minutes": float, "frames": int, "envs": int, "eval_every_frames": int},
+        types={
+            "minutes": float,
+            "frames": int,
+            "envs": int,
+            "eval_every_frames": int,
+            "config": str,
+            "decide": str,
+        },
         choices={"algorithm": ALGORITHMS},
     )
     parser.add_argument("--json", action="store_true", help="print one JSON object at the end")

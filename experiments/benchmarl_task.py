@@ -8,14 +8,15 @@ import time
 from benchmarl.environments.common import TaskClass
 from benchmarl.experiment.callback import Callback
 from torchrl.data import Composite
-from torchrl.envs import RewardSum
+from torchrl.envs import RewardScaling, RewardSum
 
 from env.torchrl_env import UplinkTorchRLEnv
 
 
 class UplinkTask(TaskClass):
     """`env.torchrl_env.UplinkTorchRLEnv` of `config["scenario"]` under `config["scheme"]`:
-    groups uav and user, the global state, discrete actions, one team reward."""
+    groups uav and user, the global state, discrete actions, one team reward (times
+    `config["reward_scale"]` where a recipe sets it)."""
 
     def get_env_fun(self, num_envs, continuous_actions, seed, device):
         config = dict(self.config)
@@ -54,6 +55,11 @@ class UplinkTask(TaskClass):
 
     def action_mask_spec(self, env):
         return None
+
+    def get_env_transforms(self, env):
+        # A recipe's reward scale (`task.reward_scale`): what the learner sees, not the scores.
+        scale = self.config.get("reward_scale")
+        return [] if scale is None else [RewardScaling(0.0, scale, in_keys=["reward"])]
 
     def get_reward_sum_transform(self, env):
         # One team reward at the root, reset with every episode (BenchMARL's default pairs one

@@ -310,21 +310,27 @@ class TrainConfig:
         return cls(**{g: GROUPS[g](**v) for g, v in groups.items()})
 
 
+def read_recipe_file(path: Path) -> Any:
+    """The YAML a `--config` file holds (None read as {}); a missing file or bad YAML is an
+    error naming the file."""
+    if not path.is_file():
+        raise ValueError(f"--config: {str(path)!r} does not exist")
+    try:
+        return yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as exc:
+        first = str(exc).splitlines()[0]
+        raise ValueError(f"--config: {path} is not valid YAML ({first})") from None
+
+
 def load_recipe(path: str | Path, _within: tuple[Path, ...] = ()) -> dict[str, dict[str, Any]]:
     """A recipe file (`configs/*.yaml`): the settings it changes from the defaults, grouped as
     run / learner / inputs, over those of the recipe named by its `base:` (a path relative to
     the file) where it has one. Checked by building the config it gives: an unknown group or
     setting, or a value out of range, is an error naming it and the file."""
     path = Path(path)
-    if not path.is_file():
-        raise ValueError(f"--config: {str(path)!r} does not exist")
     if path.resolve() in _within:
         raise ValueError(f"--config: {path} is its own base")
-    try:
-        data = yaml.safe_load(path.read_text()) or {}
-    except yaml.YAMLError as exc:
-        first = str(exc).splitlines()[0]
-        raise ValueError(f"--config: {path} is not valid YAML ({first})") from None
+    data = read_recipe_file(path)
     if not isinstance(data, dict):
         raise ValueError(f"--config: {path} must map run / learner / inputs to settings")
     recipe: dict[str, dict[str, Any]] = {}

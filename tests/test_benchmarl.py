@@ -8,7 +8,7 @@ import pytest
 
 pytest.importorskip("benchmarl")  # the `benchmarl` extra (CI installs it)
 
-from .conftest import run_module  # noqa: E402
+from .conftest import ROOT, run_module  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -36,14 +36,22 @@ def test_a_mappo_smoke_run_exports_a_policy_that_marl_evaluate_plays(mappo):
 
 
 def test_the_exported_agents_decide_as_benchmarls_own_networks(tiny, tmp_path):
+    """On a recipe's own MLP (ReLU, other widths) too: the export reads what was trained."""
     import torch
     from tensordict import TensorDict
 
     from experiments.benchmarl import BenchmarlRun, train
     from marl.onboard import MlpPolicy, read_mlp_policy
 
-    run = BenchmarlRun("ippo", "scenarios/tiny.yaml", frames=160, envs=8, out=str(tmp_path))
+    recipe = tmp_path / "recipe.yaml"
+    recipe.write_text("experiment: {lr: 0.001}\nmodel: {num_cells: [32, 16], activation: ReLU}\n")
+    run = BenchmarlRun(
+        "ippo", "scenarios/tiny.yaml", frames=160, envs=8, out=str(tmp_path), config=str(recipe),
+        decide="greedy",
+    )  # fmt: skip
     path, experiment = train(run, log=lambda line: None)
+    assert experiment.config.lr == 0.001 and experiment.model_config.num_cells == [32, 16]
+    assert read_mlp_policy(path)["training"]["recipe"]["model"]["activation"] == "ReLU"
     policy = MlpPolicy(read_mlp_policy(path))
     rng = np.random.default_rng(0)
     for group, n in (("uav", tiny.num_uavs), ("user", tiny.num_users)):
@@ -65,3 +73,55 @@ def test_bad_settings_are_one_line():
     assert proc.returncode == 2 and "--algorithm: unknown value 'sac'" in proc.stderr
     proc = run_module("experiments.benchmarl", "--algorithm", "mappo", "--minutes", 0)
     assert proc.returncode == 2 and "--minutes: must be > 0" in proc.stderr
+    proc = run_module("experiments.benchmarl", "--algorithm", "mappo", "--decide", "mode")
+    assert proc.returncode == 2 and "--decide: unknown value 'mode'; allowed: greedy, sample" in (
+        proc.stderr
+    )
+
+
+def test_a_recipes_reward_scale_is_what_benchmarl_learns_from(tmp_path):
+    import torch
+    from torchrl.envs import TransformedEnv
+
+    from experiments.benchmarl_task import UplinkTask
+
+    rewards = []
+    for config in ({}, {"reward_scale": 0.01}):
+        task = UplinkTask("tiny", {"scenario": "scenarios/tiny.yaml", "scheme": "tapc", **config})
+        env = task.get_env_fun(4, False, 3, "cpu")()
+        env = TransformedEnv(env, *task.get_env_transforms(env))
+        torch.manual_seed(0)
+        rewards.append(env.rollout(5)["next", "reward"])
+    assert torch.allclose(rewards[1], 0.01 * rewards[0]) and rewards[0].abs().sum() > 0
+
+
+@pytest.mark.parametrize("path", sorted((ROOT / "configs" / "benchmarl").glob("*.yaml")))
+def test_the_shipped_library_recipes_load(path):
+    from experiments.benchmarl import load_library_recipe
+
+    for algorithm in ("mappo", "ippo"):
+        assert load_library_recipe(path, algorithm)["experiment"]["lr"] > 0
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("trainer: {lr: 0.1}", "unknown group 'trainer'; allowed: algorithm, experiment"),
+        ("experiment: {learning_rate: 0.1}", "experiment.learning_rate is not a setting"),
+        ("experiment: {save_folder: x}", "experiment.save_folder is not a setting"),
+        ("experiment: {lr: fast}", "experiment.lr must be float, got 'fast'"),
+        ("algorithm: {entropy_coef: true}", "algorithm.entropy_coef must be float"),
+        ("model: {activation: Relu}", "model.activation 'Relu' is not a torch.nn module"),
+        ("task: {reward_scale: 0}", "task.reward_scale must be > 0"),
+        ("experiment: [1, 2]", "experiment must be a mapping of settings"),
+    ],
+)
+def test_a_bad_recipe_is_one_line_naming_the_setting(tmp_path, text, message):
+    recipe = tmp_path / "recipe.yaml"
+    recipe.write_text(text)
+    out = tmp_path / "out"
+    proc = run_module(
+        "experiments.benchmarl", "--algorithm", "mappo", "--config", recipe, "--out", out
+    )
+    assert proc.returncode == 2 and message in proc.stderr, proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1 and not out.exists()
