@@ -1,9 +1,9 @@
-"""Which side of the certified gap is loose: per layout seed, the certified bound (a bound on
-the total throughput first, and on Gamma_f since Jain's index is at most 1), the Gamma_f plan's
-Gamma_f and total, and the total of the plan that maximizes the total itself (`--objective
-sum_rate`). A sum-rate plan near the bound says the bound's sum-rate side is tight and the
-gap lies in the fairness the bound leaves out; one far below says the sum-rate side is loose.
-Prints one JSON object.
+"""Which side of the certified gap is loose: per layout seed, the certified bounds (on the
+total throughput, and on Gamma_f: the same, or lower where `solvers.fairness_bound` keeps
+Jain's index), the Gamma_f plan's Gamma_f and total, and the total of the plan that maximizes
+the total itself (`--objective sum_rate`). A sum-rate plan near the total's bound says the
+bound's sum-rate side is tight and the gap lies in what fairness and mobility cost; one far
+below says the sum-rate side is loose. Prints one JSON object.
 
     python benchmarks/bound_sides.py [--scenario scenarios/paper.yaml] [--seeds 0-9]
 """
@@ -38,6 +38,7 @@ def main() -> None:
             {
                 "seed": seed,
                 "bound_gbit": round(bound.gbit, 2),
+                "total_bound_gbit": round(bound.total_gbit, 2),
                 "bound_kind": bound.kind,
                 "gamma_f_plan_gamma_f": round(fair.fairness_weighted_gbit, 2),
                 "gamma_f_plan_total": round(fair.total_gbit, 2),
@@ -48,9 +49,14 @@ def main() -> None:
         print(json.dumps(rows[-1]), flush=True, file=sys.stderr)  # progress
     keys = [k for k in rows[0] if k not in ("seed", "bound_kind")]
     mean = {k: round(statistics.mean(r[k] for r in rows), 2) for k in keys}
+    # Gamma_f against the bound on Gamma_f, totals against the bound on the total.
     ratios = {
-        f"{k}_over_bound": round(statistics.mean(r[k] / r["bound_gbit"] for r in rows), 4)
-        for k in ("gamma_f_plan_gamma_f", "gamma_f_plan_total", "sum_rate_plan_total")
+        f"{k}_over_bound": round(statistics.mean(r[k] / r[against] for r in rows), 4)
+        for k, against in (
+            ("gamma_f_plan_gamma_f", "bound_gbit"),
+            ("gamma_f_plan_total", "total_bound_gbit"),
+            ("sum_rate_plan_total", "total_bound_gbit"),
+        )
     }
     print(json.dumps({"scenario": args.scenario, "rows": rows, "mean": mean, **ratios}, indent=2))
 

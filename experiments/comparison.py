@@ -136,7 +136,7 @@ def run_comparison(
         solver_wall[seed] = result.wall_s
         # No progress lines from the bound here: they come by the clock, and the notebooks
         # that print this progress are checked for the same output on every run.
-        bounds[seed] = upper_bound_gbit(sc, certifies=result.metrics.total_gbit)
+        bounds[seed] = upper_bound_gbit(sc, certifies=result.metrics)
         record(SOLVER, seed, result.plan, result.metrics)
         start = time.perf_counter()
         links = agent_space_plan(sc, result.links, rules)

@@ -68,7 +68,7 @@ def _solver(task: Task, scenario) -> dict[str, Any]:
     # The solver's defaults, its restarts refined in this process: a task has one CPU.
     settings = SolverSettings(scheme=task.scheme, workers=1)
     result = solve_scenario(sc, settings)
-    bound = certified_bound(sc, rules_of(task.scheme).spectrum, certifies=result.metrics.total_gbit)
+    bound = certified_bound(sc, rules_of(task.scheme).spectrum, certifies=result.metrics)
     return {
         "layouts": [_layout_row(task.seed, result.metrics)],
         "solver_settings": dataclasses.asdict(settings),

@@ -103,9 +103,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             scenario,
             rules_of(args.scheme).spectrum,
             lambda line: print(line, file=sys.stderr, flush=True),
-            certifies=result.metrics.total_gbit,
+            certifies=result.metrics,
         )
         report["upper_bound_gbit"] = bound.gbit
+        report["total_upper_bound_gbit"] = bound.total_gbit
         report["upper_bound_kind"] = bound.kind
         report["certified_gap"] = 1.0 - result.metrics.fairness_weighted_gbit / bound.gbit
     if args.json:

@@ -30,7 +30,8 @@ for every feasible plan of the scenario, MARL or solver, whatever its associatio
 bound starts from `POWER_BOXES`^|S| boxes per set of at most q GUs, q the largest size within
 `MAX_BOXES` (set, box) pairs; a larger served set is bounded through its q-subsets
 (`interference_slot_bound`), and where not even pairs fit the interference-free bound alone
-is used (the result says which).
+is used (the result says which). Where every set is bounded whole, `solvers.fairness_bound`
+bounds Gamma_f below that total by keeping Jain's index (`_jain_kept`).
 """
 
 from __future__ import annotations
@@ -45,6 +46,13 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from env import Scenario, physics
+from env.plan import Metrics
+from solvers.fairness_bound import (
+    MAX_USERS,
+    fairness_weighted_bound,
+    jain_profile,
+    subset_bounds,
+)
 
 POWER_BOXES = 12  # initial intervals per GU power in [0, Pmax] (`power_edges`)
 BOX_RATIO = math.sqrt(2.0)  # hi / lo of every initial box but the lowest
@@ -52,6 +60,9 @@ POWER_FLOOR = 1e-4  # share of Pmax below which a box's width stops counting (`_
 NEAR_RANGE, NEAR_STEP = 300.0, 5.0  # m: the fine intervals of d_m - d_min (`distance_edges`)
 FAR_INTERVALS = 20  # geometric intervals from NEAR_RANGE to area * sqrt(2), then [.., inf)
 REFINE_ROUNDS = 200  # rounds of cutting the boxes of largest bound (`_refined`)
+# Each set of GUs alone (`_jain_kept`) is refined until its bound falls by less than
+# STALL_SHARE of itself in FAIR_PATIENCE rounds: the sets are many, and small ones stall early.
+FAIR_PATIENCE, STALL_SHARE = 5, 1e-3
 REACH_ROUNDS, REACH_BOXES = 10, 6  # the same, in each slot before the UAVs reach every GU
 REACH_LEAVES = 100_000  # initial leaves at most for those slots' bounds
 MAX_TABLE = 5_000_000  # floats of one set size's interference table (`whole_set_boxes`)
@@ -81,11 +92,13 @@ class _Reporter:
 
 @dataclasses.dataclass(frozen=True)
 class Bound:
-    gbit: float
+    gbit: float  # on Gamma_f
     # "interference" (both bounds, per slot the smaller), "interference, sets of q" (bound 2
     # from served sets of at most q GUs, `interference_slot_bound`), "interference-free"
-    # (bound 1 alone) or "fdma" (bound 1 on the UAVs' own bands)
+    # (bound 1 alone) or "fdma" (bound 1 on the UAVs' own bands); ", Jain kept" where
+    # `solvers.fairness_bound` took the bound on Gamma_f below the total's
     kind: str
+    total_gbit: float  # on the total throughput
 
 
 def _snr_gain(scenario: Scenario, d: np.ndarray) -> np.ndarray:
@@ -258,15 +271,20 @@ class _Leaves:
         return out
 
 
-def _refined(groups: list[_Leaves], rounds: int, report: _Reporter, unit: float) -> None:
+def _refined(
+    groups: list[_Leaves], rounds: int, report: _Reporter, unit: float, patience: int | None
+) -> None:
     """Spend up to `rounds` rounds of cuts, each on the group (set size) whose largest bound
     is largest, pruning by the best plan found (`_hover_values`) and stopping once the
     largest bound is within `GAP_TOLERANCE` of it or `MAX_CUTS` are spent. A round cuts
     `LEAVES_PER_ROUND` leaves, or 1 / `CUT_SHARE` of the initial ones where that is more: a
     round's sorting and bookkeeping grow with the leaves, so many leaves need many cuts a
-    round to refine as far. `unit` turns bit/s/Hz into the reported Mbit/s."""
+    round to refine as far. With `patience`, also stop once the largest bound fell by less
+    than `STALL_SHARE` of itself over that many rounds. `unit` turns bit/s/Hz into the
+    reported Mbit/s."""
     cuts = max(LEAVES_PER_ROUND, sum(len(g.value) for g in groups) // CUT_SHARE)
     rounds = min(rounds, max(1, MAX_CUTS // cuts))
+    tops = [max(g.top() for g in groups)]
     for done in range(rounds):
         plan = max(g.best_plan for g in groups)
         for g in groups:
@@ -275,7 +293,10 @@ def _refined(groups: list[_Leaves], rounds: int, report: _Reporter, unit: float)
         if len(group.value) == 0 or group.top() <= plan * (1.0 + GAP_TOLERANCE):
             return
         group.refine(cuts)
-        report(f"round {done + 1}: a slot at most {max(g.top() for g in groups) * unit:.1f} Mbit/s")
+        tops.append(max(g.top() for g in groups))
+        report(f"round {done + 1}: a slot at most {tops[-1] * unit:.1f} Mbit/s")
+        if patience and len(tops) > patience and tops[-1] > tops[-1 - patience] * (1 - STALL_SHARE):
+            return
 
 
 def _all_set_leaves(
@@ -332,6 +353,7 @@ def interference_slot_bound(
     d_min: np.ndarray | None = None,
     boxes: int = POWER_BOXES,
     report: _Reporter | None = None,
+    patience: int | None = None,
 ) -> tuple[float, int] | None:
     """(bound 2 in bit/s, q) with every GU's serving UAV at least d_min [M] away (default 0,
     which holds in every slot: a positive d_min only removes positions; `certified_bound`
@@ -361,7 +383,8 @@ def interference_slot_bound(
     for k, b in enumerate(per_size[:q], 1):
         groups.append(_all_set_leaves(scenario, pair, d_min, k, b))
         report(f"sets of {k} GUs from {b} boxes a power: {len(groups[-1].value):,} leaves")
-    _refined(groups, REFINE_ROUNDS if rounds is None else rounds, report, scenario.bandwidth / 1e6)
+    rounds = REFINE_ROUNDS if rounds is None else rounds
+    _refined(groups, rounds, report, scenario.bandwidth / 1e6, patience)
     best = max(g.top() for g in groups)
     if q == largest:
         return best * scenario.bandwidth, q
@@ -389,30 +412,38 @@ def certified_bound(
     scenario: Scenario,
     spectrum: str = "shared",
     progress: Callable[[str], None] | None = None,
-    certifies: float | None = None,
+    certifies: Metrics | None = None,
 ) -> Bound:
-    """tau sum_t min(bound 1, bound 2) in Gbit, and which bounds were used; under FDMA
+    """tau sum_t min(bound 1, bound 2) in Gbit on the total throughput, and on Gamma_f that or
+    `solvers.fairness_bound`'s where lower, with which bounds were used; under FDMA
     (`spectrum="fdma"`) bound 1 on the UAVs' own bands, which has no interference to bound.
     `progress` gets a line at most every `PROGRESS_SECONDS` and one when done. `certifies`, a
-    plan's total throughput (Gbit), is checked to lie below the bound: a bound under a plan
-    the toolkit found is wrong, and raises rather than being reported."""
+    plan's metrics, are checked to lie below the bounds (Gamma_f and the total): a bound under
+    a plan the toolkit found is wrong, and raises rather than being reported."""
     bound = _certified_bound(scenario, spectrum, _Reporter(progress))
-    if certifies is not None and bound.gbit < certifies * (1.0 - 1e-9):
-        raise RuntimeError(
-            f"the certified bound ({bound.kind}) is {bound.gbit:.3f} Gbit, below the plan it "
-            f"certifies ({certifies:.3f} Gbit total): the bound is wrong"
-        )
+    if certifies is not None:
+        for name, value, plan in (
+            ("Gamma_f", bound.gbit, certifies.fairness_weighted_gbit),
+            ("total", bound.total_gbit, certifies.total_gbit),
+        ):
+            if value < plan * (1.0 - 1e-9):
+                raise RuntimeError(
+                    f"the certified bound ({bound.kind}) on the {name} is {value:.3f} Gbit, "
+                    f"below the plan it certifies ({plan:.3f} Gbit): the bound is wrong"
+                )
     return bound
 
 
 def _certified_bound(scenario: Scenario, spectrum: str, report: _Reporter) -> Bound:
     if spectrum == "fdma":
         free = interference_free_slot_bounds(scenario, spectrum)
-        return Bound(float(free.sum()) * scenario.slot / 1e9, "fdma")
+        total = float(free.sum()) * scenario.slot / 1e9
+        return Bound(total, "fdma", total)
     free = interference_free_slot_bounds(scenario)
     with_interference = interference_slot_bound(scenario, report=report)
     if with_interference is None:
-        return Bound(float(free.sum()) * scenario.slot / 1e9, "interference-free")
+        total = float(free.sum()) * scenario.slot / 1e9
+        return Bound(total, "interference-free", total)
     value, q = with_interference
     per_slot = np.minimum(free, value)
     whole = q == min(scenario.num_uavs, scenario.num_users)
@@ -426,15 +457,43 @@ def _certified_bound(scenario: Scenario, spectrum: str, report: _Reporter) -> Bo
         per_slot[t - 1] = min(per_slot[t - 1], early)
         report(f"slot {t}, before every GU is in reach: at most {early / 1e6:.1f} Mbit/s")
     kind = "interference" if whole else f"interference, sets of {q}"
-    bound = Bound(float(per_slot.sum()) * scenario.slot / 1e9, kind)
-    report(f"{bound.gbit:.1f} Gbit ({kind})", force=True)
+    total = float(per_slot.sum()) * scenario.slot / 1e9
+    bound = Bound(total, kind, total)
+    if whole and scenario.num_users <= MAX_USERS:
+        fair = _jain_kept(scenario, per_slot, value, report)
+        if fair < total:
+            bound = Bound(fair, kind + ", Jain kept", total)
+    report(f"{bound.gbit:.1f} Gbit ({bound.kind})", force=True)
     return bound
+
+
+def _jain_kept(scenario: Scenario, per_slot: np.ndarray, value: float, report: _Reporter) -> float:
+    """`solvers.fairness_bound` in Gbit: Gamma_f with Jain's index kept, from the slot bound of
+    every set of GUs alone (`value`, bit/s, that of all of them) and the slots' sum-rate bounds
+    `per_slot` [T]."""
+    users, everyone = scenario.layout()[1], tuple(range(scenario.num_users))
+    sets, done = 2**scenario.num_users - 1, []
+    alone_rate = scenario.bandwidth * math.log2(1.0 + float(_snr_gain(scenario, 0.0)))
+
+    def bound_of(group: tuple[int, ...]) -> float:
+        done.append(group)
+        report(f"sets of GUs bounded alone for Jain's index: {len(done)} of {sets}")
+        if group == everyone:
+            return value / 1e6
+        alone = scenario.replace(num_users=len(group), user_positions=users[list(group)].tolist())
+        found = interference_slot_bound(alone, patience=FAIR_PATIENCE)
+        # One GU (or one UAV): a UAV right above it, no interference.
+        return (found[0] if found else alone_rate) / 1e6
+
+    rows, values = subset_bounds(scenario.num_users, bound_of)
+    lines = jain_profile(rows, values)
+    return fairness_weighted_bound(per_slot / 1e6, lines, scenario.num_users) * scenario.slot / 1e3
 
 
 def upper_bound_gbit(
     scenario: Scenario,
     progress: Callable[[str], None] | None = None,
-    certifies: float | None = None,
+    certifies: Metrics | None = None,
 ) -> float:
-    """The certified bound in Gbit (`certified_bound`, `certifies` checked below it)."""
+    """The certified bound on Gamma_f in Gbit (`certified_bound`, `certifies` checked)."""
     return certified_bound(scenario, progress=progress, certifies=certifies).gbit

@@ -217,6 +217,8 @@ def test_cli_writes_the_plan_and_prints_json(tmp_path):
     assert report["solver"]["rounds"] >= 1 and "compile_s" in report["solver"]
     assert "round 1 (bcd):" in proc.stderr and "(refine, start 0)" in proc.stderr  # on stderr
     assert f"bound: {report['upper_bound_gbit']:.1f} Gbit (interference)" in proc.stderr
+    total = report["total_upper_bound_gbit"]
+    assert report["metrics"]["total_gbit"] <= total and report["upper_bound_gbit"] <= total
     check = run_module(
         "env.evaluate", "--scenario", "scenarios/tiny.yaml", "--plan", str(out), "--json"
     )
@@ -575,13 +577,19 @@ def test_a_long_bound_reports_its_progress_and_its_value(tiny, monkeypatch):
     assert bound.certified_bound(tiny) == value  # the same without progress
 
 
-def test_a_bound_below_the_plan_it_certifies_fails_loudly(tiny):
+@pytest.mark.parametrize("name", ["Gamma_f", "total"])
+def test_a_bound_below_the_plan_it_certifies_fails_loudly(tiny, name):
+    from types import SimpleNamespace
+
     from solvers.bound import certified_bound
 
-    value = certified_bound(tiny).gbit
-    assert certified_bound(tiny, certifies=value).gbit == value  # equal is no contradiction
-    with pytest.raises(RuntimeError, match=r"below the plan it certifies .* the bound is wrong"):
-        certified_bound(tiny, certifies=value * 1.001)
+    bound = certified_bound(tiny)
+    plan = SimpleNamespace(fairness_weighted_gbit=bound.gbit, total_gbit=bound.total_gbit)
+    assert certified_bound(tiny, certifies=plan) == bound  # equal is no contradiction
+    key = "fairness_weighted_gbit" if name == "Gamma_f" else "total_gbit"
+    setattr(plan, key, getattr(plan, key) * 1.001)
+    with pytest.raises(RuntimeError, match=rf"on the {name} .* below the plan it certifies"):
+        certified_bound(tiny, certifies=plan)
 
 
 @pytest.mark.parametrize("area", [150.0, 600.0, 2000.0])

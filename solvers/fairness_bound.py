@@ -1,0 +1,124 @@
+"""Jain's index kept: a certified bound on Gamma_f, eq. (9), below the sum-rate bound.
+
+`solvers.bound` bounds Gamma_f = tau sum_t eta_t S_t by tau sum_t b_t, b_t a bound on the slot's
+sum rate S_t and eta_t <= 1. Here eta_t is bounded too, from which GUs can be served well
+together. For a set G of GUs let h(G) be the slot bound of the scenario with G's GUs alone
+(`subset_bounds`). In any slot of any plan the GUs of G that are served are served by a
+matching of the same UAVs, and the GUs outside G only add interference (removing an
+interferer raises every SINR), so the rates r of any slot satisfy
+
+    sum_{m in G} r_m <= h(G)   for every G,   r >= 0,                       (P)
+
+and so does every running average a_t = (1 / t) sum_{s <= t} r_s, a mean of such vectors.
+Jain's index of a_t, eq. (8), is eta_t = sigma_t^2 / (M |a_t|^2) with sigma_t = 1^T a_t, so
+
+    eta_t <= sigma_hi^2 / (M m(sigma_lo))  for sigma_t in [sigma_lo, sigma_hi],
+    m(sigma) = min { |a|^2 : a in (P), 1^T a >= sigma },
+
+m non-decreasing in sigma. A certified lower bound on m is Lagrange's: for multipliers
+pi >= 0 on the rows of (P) and kappa >= 0 on 1^T a >= sigma, with mu = sum_G pi_G 1_G,
+
+    m(sigma) >= kappa sigma - sum_G pi_G h(G) - (1/4) sum_m max(0, kappa - mu_m)^2    (*)
+
+(the minimum over a >= 0 of |a|^2 + (mu - kappa 1)^T a is -(1/4) sum (kappa - mu_m)_+^2).
+Clarabel's QP gives the multipliers; (*) is evaluated from them exactly, so its tolerance
+never enters the certificate (`min_square_bound`).
+
+The slots are coupled through Z_t = sum_{s <= t} S_s = t sigma_t, with 0 <= S_t <= b_t.
+Abel's summation gives sum_t psi_t S_t = psi_T Z_T + sum_{t < T} Z_t (psi_t - psi_{t+1}) for
+any psi_t >= eta_t (S_t >= 0); `fairness_weighted_bound` maximizes the right side over the
+cells of Z_t (width delta) by dynamic programming, each term at its worst point of its cell
+and psi_t its cell's bound above, the cells linked where some Z_t, Z_{t+1} in them differ by
+0 .. b_{t+1}. That maximum bounds Gamma_f / tau for every plan; the cells add at most delta
+times (1 + the total variation of psi along the path).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Callable
+
+import clarabel
+import numpy as np
+from scipy import sparse
+
+MAX_USERS = 6  # GUs at most for bounding every one of their 2^M - 1 sets
+SIGMA_POINTS = 64  # sum rates at which m(sigma) is bounded (`jain_profile`)
+SIGMA_FROM = 0.7  # the lowest of them, a share of the largest sum rate (below: eta <= 1)
+CELLS = 6000  # cells of the cumulative sum rate Z_t (`fairness_weighted_bound`)
+
+
+def subset_bounds(
+    num_users: int, bound_of: Callable[[tuple[int, ...]], float]
+) -> tuple[np.ndarray, np.ndarray]:
+    """(the indicator rows 1_G [2^M - 1, M], h(G) [2^M - 1]) for every nonempty set G of GUs,
+    `bound_of(G)` the slot bound of the scenario with G's GUs alone."""
+    rows, values = [], []
+    for size in range(1, num_users + 1):
+        for group in itertools.combinations(range(num_users), size):
+            row = np.zeros(num_users)
+            row[list(group)] = 1.0
+            rows.append(row)
+            values.append(bound_of(group))
+    return np.array(rows), np.array(values)
+
+
+def min_square_line(rows: np.ndarray, values: np.ndarray, sigma: float) -> tuple[float, float]:
+    """(kappa, c): m(s) >= kappa s - c at every s (module docstring, (*), affine in s), the
+    multipliers those of Clarabel's QP over (P) = {a >= 0: rows a <= values} at `sigma`, where
+    the line is tightest."""
+    k, m = rows.shape
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    solver = clarabel.DefaultSolver(
+        sparse.csc_matrix(2.0 * np.eye(m)),  # |a|^2 = (1/2) a^T (2 I) a
+        np.zeros(m),
+        sparse.csc_matrix(np.vstack([rows, -np.ones((1, m)), -np.eye(m)])),
+        np.concatenate([values, [-sigma], np.zeros(m)]),
+        [clarabel.NonnegativeConeT(k + 1 + m)],
+        settings,
+    )
+    z = np.maximum(np.asarray(solver.solve().z), 0.0)
+    pi, kappa = z[:k], float(z[k])
+    mu = rows.T @ pi
+    return kappa, float(pi @ values) + 0.25 * float((np.maximum(kappa - mu, 0.0) ** 2).sum())
+
+
+def jain_profile(rows: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """Lines [K, 2] (kappa, c) below m, each m(s) >= kappa s - c: one from the QP at each of
+    `SIGMA_POINTS` sum rates from `SIGMA_FROM` top to top, the bound of every GU together."""
+    top = float(values[rows.all(-1)][0])
+    sigmas = np.linspace(SIGMA_FROM * top, top, SIGMA_POINTS)
+    return np.array([min_square_line(rows, values, s) for s in sigmas])
+
+
+def fairness_weighted_bound(per_slot: np.ndarray, lines: np.ndarray, num_users: int) -> float:
+    """max over Z of sum_t psi_t S_t (module docstring), in the units of per_slot [T] (b_t)
+    times slots: a bound on Gamma_f / tau. psi_t at Z_t in [j delta, (j + 1) delta) is
+    min(1, sigma_hi^2 / (M m(sigma_lo))) with sigma = Z_t / t and m(sigma_lo) bounded below by
+    the largest of the `lines` (`jain_profile`) and sigma_lo^2 / M (Cauchy-Schwarz)."""
+    delta = float(per_slot.sum()) / CELLS
+    z_lo = np.arange(CELLS + 1) * delta
+
+    def psi(t: int) -> np.ndarray:
+        lo, hi = z_lo / t, (z_lo + delta) / t
+        square = np.maximum((lines[:, :1] * lo - lines[:, 1:]).max(0), lo * lo / num_users)
+        with np.errstate(divide="ignore"):
+            return np.minimum(1.0, hi * hi / (num_users * square))
+
+    # A cell above the sum of the slots' bounds so far holds no Z_t: never entered.
+    reachable = np.cumsum(per_slot) * (1.0 + 1e-12)
+    value = np.where(z_lo <= reachable[0], 0.0, -np.inf)
+    now = psi(1)
+    for t in range(1, len(per_slot)):
+        following = psi(t + 1)
+        best = np.full(CELLS + 1, -np.inf)
+        for step in range(int(math.floor(per_slot[t] / delta)) + 2):
+            i = np.arange(CELLS + 1 - step)  # the cell at t; i + step the cell at t + 1
+            diff = now[i] - following[i + step]
+            z = (i + (diff > 0)) * delta  # Z_t at its cell's worst end for this term
+            np.maximum(best[step:], value[i] + z * diff, out=best[step:])
+        best[z_lo > reachable[t]] = -np.inf
+        value, now = best, following
+    return float((value + now * (z_lo + delta)).max())
