@@ -359,7 +359,7 @@ def interference_slot_bound(
     which holds in every slot: a positive d_min only removes positions; `certified_bound`
     uses `reach_distances` in the slots before the UAVs can reach every GU). q = min(U, M)
     where every served set is bounded whole (`whole_set_boxes`), else q = `subset_size`, or
-    None when q < 2.
+    None when q < 2. `patience`: stop refining once the bound stalls (`_refined`).
 
     Sets of at most q GUs are bounded whole (`_Leaves`). A larger served set S, |S| = k,
     is bounded by its q-subsets: removing interferers only raises a rate, so for every
@@ -472,12 +472,12 @@ def _jain_kept(scenario: Scenario, per_slot: np.ndarray, value: float, report: _
     every set of GUs alone (`value`, bit/s, that of all of them) and the slots' sum-rate bounds
     `per_slot` [T]."""
     users, everyone = scenario.layout()[1], tuple(range(scenario.num_users))
-    sets, done = 2**scenario.num_users - 1, []
+    counted = itertools.count(1)
     alone_rate = scenario.bandwidth * math.log2(1.0 + float(_snr_gain(scenario, 0.0)))
 
     def bound_of(group: tuple[int, ...]) -> float:
-        done.append(group)
-        report(f"sets of GUs bounded alone for Jain's index: {len(done)} of {sets}")
+        sets = f"{next(counted)} of {2**scenario.num_users - 1}"
+        report(f"sets of GUs bounded alone for Jain's index: {sets}")
         if group == everyone:
             return value / 1e6
         alone = scenario.replace(num_users=len(group), user_positions=users[list(group)].tolist())

@@ -21,8 +21,8 @@ pi >= 0 on the rows of (P) and kappa >= 0 on 1^T a >= sigma, with mu = sum_G pi_
     m(sigma) >= kappa sigma - sum_G pi_G h(G) - (1/4) sum_m max(0, kappa - mu_m)^2    (*)
 
 (the minimum over a >= 0 of |a|^2 + (mu - kappa 1)^T a is -(1/4) sum (kappa - mu_m)_+^2).
-Clarabel's QP gives the multipliers; (*) is evaluated from them exactly, so its tolerance
-never enters the certificate (`min_square_bound`).
+The QP (cvxpy, Clarabel) gives the multipliers; (*) is evaluated from them exactly, so the
+solver's tolerance never enters the certificate (`min_square_lines`).
 
 The slots are coupled through Z_t = sum_{s <= t} S_s = t sigma_t, with 0 <= S_t <= b_t.
 Abel's summation gives sum_t psi_t S_t = psi_T Z_T + sum_{t < T} Z_t (psi_t - psi_{t+1}) for
@@ -39,9 +39,8 @@ import itertools
 import math
 from collections.abc import Callable
 
-import clarabel
+import cvxpy as cp
 import numpy as np
-from scipy import sparse
 
 MAX_USERS = 6  # GUs at most for bounding every one of their 2^M - 1 sets
 SIGMA_POINTS = 64  # sum rates at which m(sigma) is bounded (`jain_profile`)
@@ -53,7 +52,8 @@ def subset_bounds(
     num_users: int, bound_of: Callable[[tuple[int, ...]], float]
 ) -> tuple[np.ndarray, np.ndarray]:
     """(the indicator rows 1_G [2^M - 1, M], h(G) [2^M - 1]) for every nonempty set G of GUs,
-    `bound_of(G)` the slot bound of the scenario with G's GUs alone."""
+    by size (every GU together last), `bound_of(G)` the slot bound of the scenario with G's
+    GUs alone."""
     rows, values = [], []
     for size in range(1, num_users + 1):
         for group in itertools.combinations(range(num_users), size):
@@ -64,33 +64,30 @@ def subset_bounds(
     return np.array(rows), np.array(values)
 
 
-def min_square_line(rows: np.ndarray, values: np.ndarray, sigma: float) -> tuple[float, float]:
-    """(kappa, c): m(s) >= kappa s - c at every s (module docstring, (*), affine in s), the
-    multipliers those of Clarabel's QP over (P) = {a >= 0: rows a <= values} at `sigma`, where
-    the line is tightest."""
-    k, m = rows.shape
-    settings = clarabel.DefaultSettings()
-    settings.verbose = False
-    solver = clarabel.DefaultSolver(
-        sparse.csc_matrix(2.0 * np.eye(m)),  # |a|^2 = (1/2) a^T (2 I) a
-        np.zeros(m),
-        sparse.csc_matrix(np.vstack([rows, -np.ones((1, m)), -np.eye(m)])),
-        np.concatenate([values, [-sigma], np.zeros(m)]),
-        [clarabel.NonnegativeConeT(k + 1 + m)],
-        settings,
-    )
-    z = np.maximum(np.asarray(solver.solve().z), 0.0)
-    pi, kappa = z[:k], float(z[k])
-    mu = rows.T @ pi
-    return kappa, float(pi @ values) + 0.25 * float((np.maximum(kappa - mu, 0.0) ** 2).sum())
+def min_square_lines(rows: np.ndarray, values: np.ndarray, sigmas) -> np.ndarray:
+    """Lines [K, 2] (kappa, c), each m(s) >= kappa s - c at every s (module docstring, (*),
+    affine in s): the multipliers those of the QP over (P) = {a >= 0: rows a <= values} at
+    each of `sigmas` (cvxpy, Clarabel), where its line is tightest."""
+    a, sigma = cp.Variable(rows.shape[1], nonneg=True), cp.Parameter()
+    within, total = rows @ a <= values, cp.sum(a) >= sigma
+    problem = cp.Problem(cp.Minimize(cp.sum_squares(a)), [within, total])
+    lines = []
+    for s in sigmas:
+        sigma.value = s
+        problem.solve(solver=cp.CLARABEL)
+        pi, kappa = np.maximum(within.dual_value, 0.0), max(float(total.dual_value), 0.0)
+        mu = rows.T @ pi
+        lines.append(
+            (kappa, float(pi @ values) + 0.25 * float((np.maximum(kappa - mu, 0) ** 2).sum()))
+        )
+    return np.array(lines)
 
 
 def jain_profile(rows: np.ndarray, values: np.ndarray) -> np.ndarray:
-    """Lines [K, 2] (kappa, c) below m, each m(s) >= kappa s - c: one from the QP at each of
-    `SIGMA_POINTS` sum rates from `SIGMA_FROM` top to top, the bound of every GU together."""
-    top = float(values[rows.all(-1)][0])
-    sigmas = np.linspace(SIGMA_FROM * top, top, SIGMA_POINTS)
-    return np.array([min_square_line(rows, values, s) for s in sigmas])
+    """`min_square_lines` at `SIGMA_POINTS` sum rates from `SIGMA_FROM` top to top, the bound
+    of every GU together (the last row)."""
+    top = float(values[-1])
+    return min_square_lines(rows, values, np.linspace(SIGMA_FROM * top, top, SIGMA_POINTS))
 
 
 def fairness_weighted_bound(per_slot: np.ndarray, lines: np.ndarray, num_users: int) -> float:
@@ -99,7 +96,8 @@ def fairness_weighted_bound(per_slot: np.ndarray, lines: np.ndarray, num_users: 
     min(1, sigma_hi^2 / (M m(sigma_lo))) with sigma = Z_t / t and m(sigma_lo) bounded below by
     the largest of the `lines` (`jain_profile`) and sigma_lo^2 / M (Cauchy-Schwarz)."""
     delta = float(per_slot.sum()) / CELLS
-    z_lo = np.arange(CELLS + 1) * delta
+    cells = np.arange(CELLS + 1)
+    z_lo = cells * delta
 
     def psi(t: int) -> np.ndarray:
         lo, hi = z_lo / t, (z_lo + delta) / t
@@ -115,7 +113,7 @@ def fairness_weighted_bound(per_slot: np.ndarray, lines: np.ndarray, num_users: 
         following = psi(t + 1)
         best = np.full(CELLS + 1, -np.inf)
         for step in range(int(math.floor(per_slot[t] / delta)) + 2):
-            i = np.arange(CELLS + 1 - step)  # the cell at t; i + step the cell at t + 1
+            i = cells[: CELLS + 1 - step]  # the cell at t; i + step the cell at t + 1
             diff = now[i] - following[i + step]
             z = (i + (diff > 0)) * delta  # Z_t at its cell's worst end for this term
             np.maximum(best[step:], value[i] + z * diff, out=best[step:])

@@ -14,7 +14,7 @@ from env import load_scenario, physics
 from solvers.fairness_bound import (
     fairness_weighted_bound,
     jain_profile,
-    min_square_line,
+    min_square_lines,
     subset_bounds,
 )
 
@@ -102,7 +102,7 @@ def test_each_line_lies_below_the_least_square_and_touches_it_where_it_was_drawn
         return problem.value
 
     for drawn in np.linspace(0.7 * top, top, 5):
-        kappa, c = min_square_line(rows, values, drawn)
+        kappa, c = min_square_lines(rows, values, [drawn])[0]
         assert kappa * drawn - c == pytest.approx(least(drawn), rel=1e-5)
         for s in np.linspace(0.5 * top, top, 7):
             assert kappa * s - c <= least(s) * (1 + 1e-6)
