@@ -8,7 +8,8 @@ through `UplinkTask`, with its published defaults (its YAML configs: MLP agents 
 cells, its learning rates and batch sizes) or the settings a recipe (`--config`,
 `load_library_recipe`) changes, and the team reward: BenchMARL gives every agent the shared
 reward, and its reward-sum transform reads the env's one `reward`. BenchMARL's QMIX
-mixes within each agent group (UAVs, GUs), not over every agent as HC-QMIX does. The trained
+mixes within each agent group (UAVs, GUs), not over every agent as HC-QMIX does; a recipe's
+`model.gru` makes the agents recurrent (BenchMARL's `Gru`). The trained
 agents' networks are exported to `DIR/policy.pt` (`marl.onboard.MlpPolicy`, numpy, no torch
 needed on board; MAPPO's and IPPO's agents draw from their actors' softmax, as trained, the
 Q-learners' are greedy: `--decide`), which every command plays like any policy:
@@ -124,8 +125,9 @@ def load_library_recipe(path: str | Path, algorithm: str) -> dict[str, dict[str,
             for name, kind in _fields(ExperimentConfig).items()
             if name not in RUNNER_SETTINGS
         },
-        # The agents' and the critic's MLP (widths, activation by its torch.nn name).
-        "model": {"num_cells": list, "activation": str},
+        # The agents' and the critic's MLP (widths, activation by its torch.nn name), and the
+        # agents' GRU before their MLP (its hidden size; 0: none).
+        "model": {"num_cells": list, "activation": str, "gru": int},
         "task": {"reward_scale": float},
     }
     if not isinstance(data, dict) or set(data) - set(groups):
@@ -153,6 +155,8 @@ def load_library_recipe(path: str | Path, algorithm: str) -> dict[str, dict[str,
         raise ValueError(f"--config {path}: model.num_cells must be positive integers")
     if "activation" in model:
         _activation(model["activation"], path)
+    if model.get("gru", 0) < 0:
+        raise ValueError(f"--config {path}: model.gru must be >= 0, got {model['gru']}")
     scale = data.get("task", {}).get("reward_scale")
     if scale is not None and not scale > 0:
         raise ValueError(f"--config {path}: task.reward_scale must be > 0, got {scale}")
@@ -197,6 +201,7 @@ def train(run: BenchmarlRun, log=print):
     import benchmarl
     import torch
     from benchmarl.experiment import Experiment, ExperimentConfig
+    from benchmarl.models.gru import GruConfig
     from benchmarl.models.mlp import MlpConfig
 
     from env import load_scenario
@@ -212,9 +217,20 @@ def train(run: BenchmarlRun, log=print):
     )
     config = dataclasses.replace(ExperimentConfig.get_from_yaml(), **recipe.get("experiment", {}))
     mlp = dict(recipe.get("model", {}))
+    gru = mlp.pop("gru", 0)
     if "activation" in mlp:
         mlp["activation_class"] = _activation(mlp.pop("activation"), run.config)
-    model = dataclasses.replace(MlpConfig.get_from_yaml(), **mlp)
+    critic = dataclasses.replace(MlpConfig.get_from_yaml(), **mlp)
+    model = critic
+    if gru:
+        # Each agent's observation into a GRU, its output through the MLP (BenchMARL's `Gru`
+        # model); the critic stays an MLP (MAPPO's sees the global state, which holds it all).
+        model = dataclasses.replace(
+            GruConfig.get_from_yaml(),
+            hidden_size=gru,
+            mlp_num_cells=critic.num_cells,
+            mlp_activation_class=critic.activation_class,
+        )
     config.loggers, config.create_json, config.render = ["csv"], False, False
     config.save_folder = str((out / "benchmarl").resolve())
     config.checkpoint_at_end = False
@@ -243,7 +259,7 @@ def train(run: BenchmarlRun, log=print):
         ),
         algorithm_config=algorithm,
         model_config=model,
-        critic_model_config=dataclasses.replace(model),
+        critic_model_config=critic,
         seed=run.seed,
         config=config,
         callbacks=[deadline],
@@ -256,7 +272,7 @@ def train(run: BenchmarlRun, log=print):
     training = {
         "library": f"benchmarl {benchmarl.__version__}",
         "algorithm": run.algorithm,
-        "model": "mlp",
+        "model": f"gru {gru} + mlp" if gru else "mlp",
         "seed": run.seed,
         "threads": run.threads,
         "frames": int(experiment.total_frames),
@@ -273,23 +289,35 @@ def train(run: BenchmarlRun, log=print):
 def export_mlp_policy(
     experiment, scenario, scheme: str, training: dict, path: Path, decide: str
 ) -> None:
-    """Each group's trained MLP (BenchMARL's `Mlp` agents: one network shared in the group, or
-    one per agent) as `marl.onboard.MlpPolicy`'s numpy layers, deciding by `decide` on its
-    outputs (logits or Q-values)."""
+    """Each group's trained agents (BenchMARL's `Mlp`, or its `Gru` with the MLP after it: one
+    network shared in the group, or one per agent) as `marl.onboard.MlpPolicy`'s numpy
+    layers, deciding by `decide` on its outputs (logits or Q-values)."""
+    from benchmarl.models.gru import Gru
     from benchmarl.models.mlp import Mlp
 
     from marl.onboard import save_mlp_policy
 
-    activation = experiment.model_config.activation_class.__name__.lower()
+    config = experiment.model_config
+    activation = getattr(config, "mlp_activation_class", None) or config.activation_class
     groups = {}
     for group in experiment.group_map:
         actor = experiment.algorithm.get_policy_for_loss(group)
-        (model,) = [m for m in actor.modules() if isinstance(m, Mlp)]
-        params = model.mlp.params.detach().cpu()
-        names = sorted({key[0] for key in params.keys(True, True)}, key=int)
-        layers = [(params[n, "weight"].numpy(), params[n, "bias"].numpy()) for n in names]
-        groups[group] = {"layers": layers, "shared": bool(model.mlp.share_params)}
-    save_mlp_policy(path, scenario, scheme, groups, activation, training, decide)
+        (model,) = [m for m in actor.modules() if isinstance(m, (Mlp, Gru))]
+        mlp = model.mlp
+        groups[group] = {"layers": _layers(mlp.params), "shared": bool(mlp.share_params)}
+        if isinstance(model, Gru):
+            cell = model.gru.params["grus", "0"].detach().cpu()
+            groups[group]["gru"] = [
+                cell[k].numpy() for k in ("weight_ih", "weight_hh", "bias_ih", "bias_hh")
+            ]
+    save_mlp_policy(path, scenario, scheme, groups, activation.__name__.lower(), training, decide)
+
+
+def _layers(params) -> list:
+    """[(W, b)] of a torchrl multi-agent MLP's parameters, in layer order."""
+    params = params.detach().cpu()
+    names = sorted({key[0] for key in params.keys(True, True)}, key=int)
+    return [(params[n, "weight"].numpy(), params[n, "bias"].numpy()) for n in names]
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -219,13 +219,7 @@ class StackedNetworks:
             emb, tokens, attended, square = self._encode(x)
         else:
             emb = np.maximum(x[None] @ self.w_in + self.b_in, 0.0)  # [M, 1, H]
-        gi = emb @ self.w_ih + self.b_ih  # [M, 1, 3H]
-        gh = h @ self.w_hh + self.b_hh
-        size = 2 * self.hidden
-        rz = 1.0 / (1.0 + np.exp(-(gi[..., :size] + gh[..., :size])))
-        r, z = rz[..., : self.hidden], rz[..., self.hidden :]
-        n = np.tanh(gi[..., size:] + r * gh[..., size:])
-        h = n + z * (h - n)
+        h = gru_cell(emb @ self.w_ih + self.b_ih, h @ self.w_hh + self.b_hh, h)  # [M, 1, H]
         q = h @ self.w_out + self.b_out  # [M, 1, A]
         if self.per_uav:
             token = tokens[:, self.uav_group]  # [M, U, e], in UAV order
@@ -280,6 +274,16 @@ class StackedNetworks:
             to = to / np.sqrt(to @ to + self.reach2)
             weighted = weighted + (h @ self.ts_w + self.ts_b)[:, 0] * to
         return weighted @ self.moves_t
+
+
+def gru_cell(gi: np.ndarray, gh: np.ndarray, h: np.ndarray) -> np.ndarray:
+    """torch's GRU cell (gates r, z, n in that order): the new hidden state [..., H] from the
+    input's and the hidden state's affine maps gi, gh [..., 3H] and the hidden state h."""
+    size = h.shape[-1]
+    rz = 1.0 / (1.0 + np.exp(-(gi[..., : 2 * size] + gh[..., : 2 * size])))
+    r, z = rz[..., :size], rz[..., size:]
+    n = np.tanh(gi[..., 2 * size :] + r * gh[..., 2 * size :])
+    return n + z * (h - n)
 
 
 def _executor(stack: StackedNetworks, executor: str):

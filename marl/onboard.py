@@ -21,7 +21,7 @@ from env import ObsLayout, Scenario
 from env.observations import RELATIVE_SEGMENTS
 from marl.compiled import CompiledInputs, check_executor
 from marl.config import InputConfig
-from marl.deploy import NumpyAgent, NumpyEnsemble
+from marl.deploy import NumpyAgent, NumpyEnsemble, gru_cell
 from marl.execution import Policy, check_compatible, load_policy, local_rule_plans, rollout_plans
 from marl.inputs import cover_cells
 from marl.policy import members_of
@@ -211,7 +211,8 @@ def save_mlp_policy(
 ) -> None:
     """Write an MLP policy: per agent group ("uav", "user") its layers [(W [out, in], b)],
     one network for the group (`shared`) or a leading agent axis, then `decide` on the output
-    (DECISIONS)."""
+    (DECISIONS). A group with `gru` (W_ih [3H, in], W_hh [3H, H], b_ih, b_hh: torch's GRU
+    cell) runs each observation through it first, its hidden state the MLP's input."""
     import torch
 
     from env.scenario import to_dict
@@ -224,6 +225,7 @@ def save_mlp_policy(
         g: {
             "layers": [(torch.as_tensor(w), torch.as_tensor(b)) for w, b in v["layers"]],
             "shared": v["shared"],
+            **({"gru": [torch.as_tensor(a) for a in v["gru"]]} if v.get("gru") else {}),
         }
         for g, v in groups.items()
     }
@@ -255,21 +257,35 @@ def read_mlp_policy(path) -> dict | None:
 
 
 class _MlpAgent:
-    def __init__(self, layers, activation, rng: np.random.Generator | None = None) -> None:
+    def __init__(self, layers, activation, rng: np.random.Generator | None = None, gru=None):
         self.layers = [
             (np.asarray(w, np.float32).T.copy(), np.asarray(b, np.float32)) for w, b in layers
         ]
         self.activation, self.rng = activation, rng
+        self.gru = None  # (W_ih^T, W_hh^T, b_ih, b_hh) of a recurrent agent
+        if gru is not None:
+            w_ih, w_hh, b_ih, b_hh = (np.asarray(a, np.float32) for a in gru)
+            self.gru = (w_ih.T.copy(), w_hh.T.copy(), b_ih, b_hh)
+        self.reset()
 
     def reset(self) -> None:
-        pass
+        self.hidden = None if self.gru is None else np.zeros(self.gru[1].shape[0], np.float32)
 
-    def act(self, obs: np.ndarray, avail: np.ndarray, own) -> int:
+    def outputs(self, obs: np.ndarray) -> np.ndarray:
+        """The network's outputs (logits or Q-values) for this slot's observation; a recurrent
+        agent's state moves on a slot."""
         x = obs
+        if self.gru is not None:
+            w_ih, w_hh, b_ih, b_hh = self.gru
+            x = self.hidden = gru_cell(x @ w_ih + b_ih, self.hidden @ w_hh + b_hh, self.hidden)
         for k, (w, b) in enumerate(self.layers):
             x = x @ w + b
             if k < len(self.layers) - 1:
                 x = self.activation(x)
+        return x
+
+    def act(self, obs: np.ndarray, avail: np.ndarray, own) -> int:
+        x = self.outputs(obs)
         x = np.where(avail, x, -np.inf)
         if self.rng is None:
             return int(x.argmax())
@@ -301,14 +317,15 @@ class MlpPolicy:
 
     def agent(self, kind: str, index: int) -> _MlpAgent:
         group = self.groups[kind]
-        layers = group["layers"]
+        layers, gru = group["layers"], group.get("gru")
         if not group["shared"]:
             layers = [(w[index], b[index]) for w, b in layers]
+            gru = None if gru is None else [a[index] for a in gru]
         rng = None
         if self.decide == "sample":
             episode = self.episodes[kind, index] = self.episodes.get((kind, index), -1) + 1
             rng = np.random.default_rng([self.seed, KINDS.index(kind), index, episode])
-        return _MlpAgent(layers, self.activation, rng)
+        return _MlpAgent(layers, self.activation, rng, gru)
 
 
 def distributed_policy(

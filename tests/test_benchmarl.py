@@ -68,6 +68,51 @@ def test_the_exported_agents_decide_as_benchmarls_own_networks(tiny, tmp_path):
         assert policy.agent(group, 0).act(obs[0], avail, None) != chosen[0]
 
 
+def test_a_recurrent_export_decides_as_benchmarls_gru_over_an_episode(tiny, tmp_path):
+    """`model.gru`: BenchMARL's `Gru` agents, exported with their cell; the numpy agents carry
+    the hidden state from slot to slot and start from zero at `reset`, as BenchMARL does."""
+    import torch
+    from tensordict import TensorDict
+
+    from experiments.benchmarl import BenchmarlRun, train
+    from marl.onboard import MlpPolicy, read_mlp_policy
+
+    recipe = tmp_path / "recipe.yaml"
+    recipe.write_text("model: {num_cells: [16], activation: ReLU, gru: 8}\n")
+    run = BenchmarlRun(
+        "mappo", "scenarios/tiny.yaml", frames=160, envs=8, out=str(tmp_path), config=str(recipe),
+        decide="greedy",
+    )  # fmt: skip
+    path, experiment = train(run, log=lambda line: None)
+    payload = read_mlp_policy(path)
+    assert payload["training"]["model"] == "gru 8 + mlp"
+    policy, rng, steps = MlpPolicy(payload), np.random.default_rng(1), 6
+    for group, n in (("uav", tiny.num_uavs), ("user", tiny.num_users)):
+        actor = experiment.algorithm.get_policy_for_loss(group)
+        dim = experiment.observation_spec[group, "observation"].shape[-1]
+        obs = rng.uniform(-1, 1, (steps, n, dim)).astype(np.float32)
+        is_init = torch.zeros(1, steps, 1, dtype=torch.bool)
+        is_init[0, 0] = True
+        td = TensorDict(
+            {group: TensorDict({"observation": torch.from_numpy(obs)[None]}, [1, steps, n]),
+             "is_init": is_init},
+            [1, steps],
+        )  # fmt: skip
+        with torch.no_grad():
+            logits = actor(td)[group, "logits"][0].numpy()  # [steps, n, A]
+        agents = [policy.agent(group, i) for i in range(n)]
+        for episode in range(2):  # the second after reset: the state starts from zero again
+            outputs = [[a.outputs(obs[t, i]) for i, a in enumerate(agents)] for t in range(steps)]
+            assert np.allclose(outputs, logits, atol=1e-5), episode
+            for a in agents:
+                a.reset()
+        # The state matters: each slot decided from a zero state gives other outputs.
+        td["is_init"] = torch.ones(1, steps, 1, dtype=torch.bool)
+        with torch.no_grad():
+            stateless = actor(td)[group, "logits"][0].numpy()
+        assert not np.allclose(stateless[1:], logits[1:], atol=1e-3)
+
+
 def test_bad_settings_are_one_line():
     proc = run_module("experiments.benchmarl", "--algorithm", "sac")
     assert proc.returncode == 2 and "--algorithm: unknown value 'sac'" in proc.stderr
@@ -112,6 +157,7 @@ def test_the_shipped_library_recipes_load(path):
         ("experiment: {lr: fast}", "experiment.lr must be float, got 'fast'"),
         ("algorithm: {entropy_coef: true}", "algorithm.entropy_coef must be float"),
         ("model: {activation: Relu}", "model.activation 'Relu' is not a torch.nn module"),
+        ("model: {gru: -1}", "model.gru must be >= 0, got -1"),
         ("task: {reward_scale: 0}", "task.reward_scale must be > 0"),
         ("experiment: [1, 2]", "experiment must be a mapping of settings"),
     ],
