@@ -2,7 +2,7 @@
 
 - wall time, rounds, the cvxpy-compile / Clarabel split, Gamma_f of the default, of the
   previous default (`PREVIOUS`: no restarts) and of BCD/SCA alone, and the certified bound
-  on tiny, paper, u5m10 (5 UAVs, 10 GUs, 300 slots),
+  on tiny, paper, u5m10 (5 UAVs, 10 GUs, 300 slots), u6m20 (6, 20, 150),
   u8m16 (8, 16, 150) and u10m30 (10, 30, 150);
 - on seeds 0-9 of the paper scenario: Gamma_f and wall time of the solver (its defaults), of
   the same with every start refined to the end (`UNPRUNED`, the default before starts were
@@ -45,7 +45,7 @@ def main() -> None:
     limits = [float(x) for x in args.time_limits.split(",") if x]
     settings = SolverSettings()
     out: dict = {"settings": settings.__dict__, "scenarios": {}, "paper_seeds": []}
-    for name in () if args.paper_only else ("tiny", "paper", "u5m10", "u8m16", "u10m30"):
+    for name in () if args.paper_only else ("tiny", "paper", "u5m10", "u6m20", "u8m16", "u10m30"):
         scenario = load_scenario(f"scenarios/{name}.yaml")
         result = solve_scenario(scenario, settings)
         bcd_only = solve_scenario(scenario, dataclasses.replace(settings, refine_rounds=0))

@@ -43,7 +43,7 @@ import time
 from collections.abc import Callable
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
+from scipy.optimize import linear_sum_assignment, linprog
 
 from env import Scenario, physics
 from env.plan import Metrics
@@ -72,6 +72,7 @@ CUT_SHARE = 64  # or 1 / this of the initial leaves where more: a round's upkeep
 MAX_CUTS = 3_600_000  # cuts in all at most (about 40 s at u5m10 on this project's machine)
 GAP_TOLERANCE = 1e-3  # stop cutting once the bound is this close to the best plan found
 MAX_BOXES = 1_000_000  # (set, box) pairs per slot at most for the interference bound
+MAX_LARGER_SETS = 200_000  # served sets larger than q bounded one by one at most (`_larger_sets`)
 CHUNK = 1_000_000  # (set, box, interval) triples evaluated at once (memory, not results)
 
 
@@ -367,8 +368,10 @@ def interference_slot_bound(
     m of S lies in c = C(k-1, q-1) of them, so c sum_{m in S} r_m <= sum_{Q in S} P(Q)
     = (1/q) sum_{m in S} sum_{Q in S, Q contains m} P(Q) <= (1/q) sum_{m in S} top_c(m),
     with top_c(m) the sum of the c largest P(Q) over all q-subsets Q containing m; and that
-    is at most (1/q) times the sum of the k largest top_c(m). With q = min(U, M) every set is
-    bounded whole, the bound of the module docstring."""
+    is at most (1/q) times the sum of the k largest top_c(m); where the larger sets are few
+    enough, each is bounded by a linear program over its own subsets instead (`_larger_sets`,
+    never above that). With q = min(U, M) every set is bounded whole, the bound of the module
+    docstring."""
     u, m = scenario.num_uavs, scenario.num_users
     largest, per_size = min(u, m), whole_set_boxes(scenario, boxes)
     q = largest if per_size is not None else subset_size(scenario)
@@ -390,11 +393,65 @@ def interference_slot_bound(
         return best * scenario.bandwidth, q
     subsets, values = groups[-1].sets, groups[-1].set_values()  # the q-subsets
     ranked = [np.sort(values[(subsets == g).any(-1)])[::-1] for g in range(m)]
+    averaged = best
     for k in range(q + 1, largest + 1):
         c = math.comb(k - 1, q - 1)
         top = np.sort([r[:c].sum() for r in ranked])[::-1]
-        best = max(best, float(top[:k].sum()) / q / c)
-    return best * scenario.bandwidth, q
+        averaged = max(averaged, float(top[:k].sum()) / q / c)
+    if sum(math.comb(m, k) for k in range(q + 1, largest + 1)) <= MAX_LARGER_SETS:
+        unit = scenario.bandwidth / 1e6
+        averaged = min(averaged, _larger_sets(groups, m, largest, best, report, unit))
+    return averaged * scenario.bandwidth, q
+
+
+def _larger_sets(
+    groups: list[_Leaves], m: int, largest: int, floor: float, report: _Reporter, unit: float
+) -> float:
+    """The largest sum of rates over the served sets S of q < |S| <= `largest` GUs, and
+    `floor` (that of the smaller sets), in bit/s/Hz, from the bounds P(Q) of the sets Q of at
+    most q GUs (`groups[k - 1]` holds those of k GUs).
+
+    In a slot serving S, removing interferers only raises a rate, so the rates r on S satisfy
+    sum_{m in Q} r_m <= P(Q) for every Q in S of at most q GUs: the linear program
+    LP(S) = max {1^T y : y >= 0, sum_{m in Q} y_m <= P(Q)} bounds the slot's sum rate. By
+    duality LP(S) <= sum_Q lambda_Q P(Q) for any lambda >= 0 covering every m of S
+    (sum_{Q contains m} lambda_Q >= 1): the certificate evaluated here from HiGHS's
+    multipliers, scaled until they cover exactly, so its tolerance never enters. lambda =
+    1 / C(|S| - 1, q - 1) on the q-subsets covers S; its value, sum_{Q in S} P(Q) / C(..),
+    bounds LP(S) from above, so the sets are taken by that value, largest first, and the rest
+    skipped once it falls below the largest certificate found. `unit` turns bit/s/Hz into the
+    reported Mbit/s."""
+    q = len(groups)
+    value = {}
+    for g in groups:
+        value.update(zip(map(tuple, g.sets.tolist()), g.set_values().tolist(), strict=True))
+    dense = np.zeros((m,) * q)
+    dense[tuple(groups[-1].sets.T)] = groups[-1].set_values()
+    averages, sets = [], []
+    for k in range(q + 1, largest + 1):
+        served = np.array(list(itertools.combinations(range(m), k)))
+        within = served[:, np.array(list(itertools.combinations(range(k), q)))]  # [n, C(k, q), q]
+        averages.append(dense[tuple(np.moveaxis(within, -1, 0))].sum(-1) / math.comb(k - 1, q - 1))
+        sets.extend(map(tuple, served.tolist()))
+    averages = np.concatenate(averages)
+    best, solved = floor, 0
+    for i in np.argsort(-averages):
+        if averages[i] <= best:
+            break
+        served = sets[i]
+        rows = [c for k in range(1, q + 1) for c in itertools.combinations(served, k)]
+        cover = np.array([[g in c for g in served] for c in rows], float)  # [rows, |S|]
+        bounds = np.array([value[c] for c in rows])
+        found = linprog(-np.ones(len(served)), A_ub=cover, b_ub=bounds, method="highs")
+        if found.status != 0:  # no certificate: the average's, which needs none
+            best = max(best, float(averages[i]))
+            continue
+        lam = np.maximum(-found.ineqlin.marginals, 0.0)
+        covered = float((cover.T @ lam).min())
+        best = max(best, float(lam @ bounds) / covered if covered > 0 else float(averages[i]))
+        solved += 1
+        report(f"sets above {q} GUs one by one: {solved} bounded, at most {best * unit:.1f} Mbit/s")
+    return best
 
 
 def _early_slots_bounded(scenario: Scenario) -> bool:

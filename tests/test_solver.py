@@ -424,6 +424,8 @@ def test_sets_bounded_through_their_subsets_stay_above_the_whole_set_bound(monke
     whole = bound.certified_bound(sc)
     assert whole.kind == "interference" and bound.subset_size(sc) == 3
     free = float(bound.interference_free_slot_bounds(sc).sum()) * sc.slot / 1e9
+    other, larger_sets = sc.replace(seed=0), bound.MAX_LARGER_SETS
+    exact, _ = bound.interference_slot_bound(other)  # every set whole
     pairs_budget = math.comb(5, 1) * 12 + math.comb(5, 2) * 12**2
     monkeypatch.setattr(bound, "MAX_BOXES", pairs_budget)
     assert bound.whole_set_boxes(sc) == [12, 12, 5]  # C(5, 3) 5^3 <= the budget < C(5, 3) 6^3
@@ -437,8 +439,55 @@ def test_sets_bounded_through_their_subsets_stay_above_the_whole_set_bound(monke
         if q == 2:
             assert relaxed.kind == "interference, sets of 2"
             assert whole.gbit <= fewer.gbit < relaxed.gbit < free
+            # Each set of 3 by its own linear program, below the averages over all GUs (on a
+            # layout where sets of 3 carry more than pairs) and still above the whole sets'.
+            by_set, _ = bound.interference_slot_bound(other, rounds=40)
+            monkeypatch.setattr(bound, "MAX_LARGER_SETS", 0)
+            averaged, _ = bound.interference_slot_bound(other, rounds=40)
+            monkeypatch.setattr(bound, "MAX_LARGER_SETS", larger_sets)
+            assert exact <= by_set < averaged
         else:  # not even pairs: the interference-free bound alone
             assert relaxed.kind == "interference-free" and relaxed.gbit == pytest.approx(free)
+
+
+def test_each_larger_served_set_is_bounded_by_its_own_linear_program():
+    """`_larger_sets`: the largest LP(S) over the served sets of 3 and 4 of 6 GUs, from made-up
+    bounds of every single GU and pair (cvxpy's LP for every set, exhaustively), from a
+    certificate at least the LP's optimum and within its tolerance of it."""
+    import itertools
+
+    import cvxpy as cp
+
+    import solvers.bound as bound
+
+    rng = np.random.default_rng(3)
+    m = 6
+    single = rng.uniform(1.0, 2.0, m)
+    pairs = np.array(list(itertools.combinations(range(m), 2)))
+    # A pair jams itself: it carries between its better single and both together.
+    both = single[pairs].sum(-1)
+    jam = single[pairs].max(-1) + rng.uniform(0.0, 1.0, len(pairs)) * (both - single[pairs].max(-1))
+
+    class Sets:  # what `_larger_sets` reads of a `_Leaves`
+        def __init__(self, sets, values):
+            self.sets, self.values = sets, values
+
+        def set_values(self):
+            return self.values
+
+    groups = [Sets(np.arange(m)[:, None], single), Sets(pairs, jam)]
+    found = bound._larger_sets(groups, m, 4, 0.0, bound._Reporter(None), 1.0)
+    value = {(i,): v for i, v in enumerate(single)} | {
+        tuple(p): v for p, v in zip(pairs.tolist(), jam, strict=True)
+    }
+    exact = 0.0
+    for k in (3, 4):
+        for served in itertools.combinations(range(m), k):
+            y = cp.Variable(k, nonneg=True)
+            rows = [c for size in (1, 2) for c in itertools.combinations(range(k), size)]
+            limits = [cp.sum(y[list(c)]) <= value[tuple(served[i] for i in c)] for c in rows]
+            exact = max(exact, cp.Problem(cp.Maximize(cp.sum(y)), limits).solve(cp.CLARABEL))
+    assert exact * (1 - 1e-9) <= found <= exact * (1 + 1e-6)
 
 
 @pytest.mark.parametrize("num_uavs, num_users", [(1, 3), (2, 3), (4, 5), (5, 3)])
