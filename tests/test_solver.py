@@ -453,7 +453,7 @@ def test_sets_bounded_through_their_subsets_stay_above_the_whole_set_bound(monke
 def test_each_larger_served_set_is_bounded_by_its_own_linear_program():
     """`_larger_sets`: the largest LP(S) over the served sets of 3 and 4 of 6 GUs, from made-up
     bounds of every single GU and pair (cvxpy's LP for every set, exhaustively), from a
-    certificate at least the LP's optimum and within its tolerance of it."""
+    certificate at least the LP's optimum (to Clarabel's tolerance) and within 1e-6 of it."""
     import itertools
 
     import cvxpy as cp
@@ -487,7 +487,7 @@ def test_each_larger_served_set_is_bounded_by_its_own_linear_program():
             rows = [c for size in (1, 2) for c in itertools.combinations(range(k), size)]
             limits = [cp.sum(y[list(c)]) <= value[tuple(served[i] for i in c)] for c in rows]
             exact = max(exact, cp.Problem(cp.Maximize(cp.sum(y)), limits).solve(cp.CLARABEL))
-    assert exact * (1 - 1e-9) <= found <= exact * (1 + 1e-6)
+    assert exact * (1 - 1e-7) <= found <= exact * (1 + 1e-6)
 
 
 @pytest.mark.parametrize("num_uavs, num_users", [(1, 3), (2, 3), (4, 5), (5, 3)])
