@@ -448,7 +448,8 @@ def _larger_sets(
             continue
         lam = np.maximum(-found.ineqlin.marginals, 0.0)
         covered = float((cover.T @ lam).min())
-        best = max(best, float(lam @ bounds) / covered if covered > 0 else float(averages[i]))
+        certified = float(lam @ bounds) / covered if covered > 0 else math.inf
+        best = max(best, min(certified, float(averages[i])))
         solved += 1
         report(f"sets above {q} GUs one by one: {solved} bounded, at most {best * unit:.1f} Mbit/s")
     return best
