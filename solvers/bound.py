@@ -391,7 +391,8 @@ def interference_slot_bound(
     best = max(g.top() for g in groups)
     if q == largest:
         return best * scenario.bandwidth, q
-    subsets, values = groups[-1].sets, groups[-1].set_values()  # the q-subsets
+    bounds = [(g.sets, g.set_values()) for g in groups]  # (sets, P) of 1 .. q GUs
+    subsets, values = bounds[-1]  # the q-subsets
     ranked = [np.sort(values[(subsets == g).any(-1)])[::-1] for g in range(m)]
     averaged = best
     for k in range(q + 1, largest + 1):
@@ -400,16 +401,21 @@ def interference_slot_bound(
         averaged = max(averaged, float(top[:k].sum()) / q / c)
     if sum(math.comb(m, k) for k in range(q + 1, largest + 1)) <= MAX_LARGER_SETS:
         unit = scenario.bandwidth / 1e6
-        averaged = min(averaged, _larger_sets(groups, m, largest, best, report, unit))
+        averaged = min(averaged, _larger_sets(bounds, m, largest, best, report, unit))
     return averaged * scenario.bandwidth, q
 
 
 def _larger_sets(
-    groups: list[_Leaves], m: int, largest: int, floor: float, report: _Reporter, unit: float
+    bounds: list[tuple[np.ndarray, np.ndarray]],
+    m: int,
+    largest: int,
+    floor: float,
+    report: _Reporter,
+    unit: float,
 ) -> float:
     """The largest sum of rates over the served sets S of q < |S| <= `largest` GUs, and
     `floor` (that of the smaller sets), in bit/s/Hz, from the bounds P(Q) of the sets Q of at
-    most q GUs (`groups[k - 1]` holds those of k GUs).
+    most q GUs (`bounds[k - 1]`: the sets of k GUs [n, k] and their P [n]).
 
     In a slot serving S, removing interferers only raises a rate, so the rates r on S satisfy
     sum_{m in Q} r_m <= P(Q) for every Q in S of at most q GUs: the linear program
@@ -421,34 +427,42 @@ def _larger_sets(
     bounds LP(S) from above, so the sets are taken by that value, largest first, and the rest
     skipped once it falls below the largest certificate found. `unit` turns bit/s/Hz into the
     reported Mbit/s."""
-    q = len(groups)
+    q = len(bounds)
     value = {}
-    for g in groups:
-        value.update(zip(map(tuple, g.sets.tolist()), g.set_values().tolist(), strict=True))
+    for sets, values in bounds:
+        value.update(zip(map(tuple, sets.tolist()), values.tolist(), strict=True))
     dense = np.zeros((m,) * q)
-    dense[tuple(groups[-1].sets.T)] = groups[-1].set_values()
-    averages, sets = [], []
+    dense[tuple(bounds[-1][0].T)] = bounds[-1][1]
+    averages, served_sets, sizes = [], [], []
     for k in range(q + 1, largest + 1):
         served = np.array(list(itertools.combinations(range(m), k)))
         within = served[:, np.array(list(itertools.combinations(range(k), q)))]  # [n, C(k, q), q]
         averages.append(dense[tuple(np.moveaxis(within, -1, 0))].sum(-1) / math.comb(k - 1, q - 1))
-        sets.extend(map(tuple, served.tolist()))
+        served_sets.extend(map(tuple, served.tolist()))
+        sizes.extend([k] * len(served))
     averages = np.concatenate(averages)
+    # The LP's rows are the same positions within every set of one size: made once per size.
+    positions = {
+        k: [c for size in range(1, q + 1) for c in itertools.combinations(range(k), size)]
+        for k in range(q + 1, largest + 1)
+    }
+    covers = {
+        k: np.array([[j in c for j in range(k)] for c in rows], float)  # [rows, k]
+        for k, rows in positions.items()
+    }
     best, solved = floor, 0
     for i in np.argsort(-averages):
         if averages[i] <= best:
             break
-        served = sets[i]
-        rows = [c for k in range(1, q + 1) for c in itertools.combinations(served, k)]
-        cover = np.array([[g in c for g in served] for c in rows], float)  # [rows, |S|]
-        bounds = np.array([value[c] for c in rows])
-        found = linprog(-np.ones(len(served)), A_ub=cover, b_ub=bounds, method="highs")
+        served, cover = served_sets[i], covers[sizes[i]]
+        limits = np.array([value[tuple(served[j] for j in c)] for c in positions[sizes[i]]])
+        found = linprog(-np.ones(len(served)), A_ub=cover, b_ub=limits, method="highs")
         if found.status != 0:  # no certificate: the average's, which needs none
             best = max(best, float(averages[i]))
             continue
         lam = np.maximum(-found.ineqlin.marginals, 0.0)
         covered = float((cover.T @ lam).min())
-        certified = float(lam @ bounds) / covered if covered > 0 else math.inf
+        certified = float(lam @ limits) / covered if covered > 0 else math.inf
         best = max(best, min(certified, float(averages[i])))
         solved += 1
         report(f"sets above {q} GUs one by one: {solved} bounded, at most {best * unit:.1f} Mbit/s")

@@ -35,21 +35,30 @@ def test_a_mappo_smoke_run_exports_a_policy_that_marl_evaluate_plays(mappo):
     assert report["latency"]["agent_us"] > 0 and report["plans_with_violations"] == 0
 
 
+def _trained(tmp_path, algorithm: str, recipe: str):
+    """(policy path, BenchMARL's experiment) of a 160-slot training on tiny with `recipe`,
+    exported greedy."""
+    from experiments.benchmarl import BenchmarlRun, train
+
+    path = tmp_path / "recipe.yaml"
+    path.write_text(recipe + "\n")
+    run = BenchmarlRun(
+        algorithm, "scenarios/tiny.yaml", frames=160, envs=8, out=str(tmp_path), config=str(path),
+        decide="greedy",
+    )  # fmt: skip
+    return train(run, log=lambda line: None)
+
+
 def test_the_exported_agents_decide_as_benchmarls_own_networks(tiny, tmp_path):
     """On a recipe's own MLP (ReLU, other widths) too: the export reads what was trained."""
     import torch
     from tensordict import TensorDict
 
-    from experiments.benchmarl import BenchmarlRun, train
     from marl.onboard import MlpPolicy, read_mlp_policy
 
-    recipe = tmp_path / "recipe.yaml"
-    recipe.write_text("experiment: {lr: 0.001}\nmodel: {num_cells: [32, 16], activation: ReLU}\n")
-    run = BenchmarlRun(
-        "ippo", "scenarios/tiny.yaml", frames=160, envs=8, out=str(tmp_path), config=str(recipe),
-        decide="greedy",
-    )  # fmt: skip
-    path, experiment = train(run, log=lambda line: None)
+    path, experiment = _trained(
+        tmp_path, "ippo", "experiment: {lr: 0.001}\nmodel: {num_cells: [32, 16], activation: ReLU}"
+    )
     assert experiment.config.lr == 0.001 and experiment.model_config.num_cells == [32, 16]
     assert read_mlp_policy(path)["training"]["recipe"]["model"]["activation"] == "ReLU"
     policy = MlpPolicy(read_mlp_policy(path))
@@ -74,16 +83,11 @@ def test_a_recurrent_export_decides_as_benchmarls_gru_over_an_episode(tiny, tmp_
     import torch
     from tensordict import TensorDict
 
-    from experiments.benchmarl import BenchmarlRun, train
     from marl.onboard import MlpPolicy, read_mlp_policy
 
-    recipe = tmp_path / "recipe.yaml"
-    recipe.write_text("model: {num_cells: [16], activation: ReLU, gru: 8}\n")
-    run = BenchmarlRun(
-        "mappo", "scenarios/tiny.yaml", frames=160, envs=8, out=str(tmp_path), config=str(recipe),
-        decide="greedy",
-    )  # fmt: skip
-    path, experiment = train(run, log=lambda line: None)
+    path, experiment = _trained(
+        tmp_path, "mappo", "model: {num_cells: [16], activation: ReLU, gru: 8}"
+    )
     payload = read_mlp_policy(path)
     assert payload["training"]["model"] == "gru 8 + mlp"
     policy, rng, steps = MlpPolicy(payload), np.random.default_rng(1), 6

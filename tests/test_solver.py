@@ -468,15 +468,8 @@ def test_each_larger_served_set_is_bounded_by_its_own_linear_program():
     both = single[pairs].sum(-1)
     jam = single[pairs].max(-1) + rng.uniform(0.0, 1.0, len(pairs)) * (both - single[pairs].max(-1))
 
-    class Sets:  # what `_larger_sets` reads of a `_Leaves`
-        def __init__(self, sets, values):
-            self.sets, self.values = sets, values
-
-        def set_values(self):
-            return self.values
-
-    groups = [Sets(np.arange(m)[:, None], single), Sets(pairs, jam)]
-    found = bound._larger_sets(groups, m, 4, 0.0, bound._Reporter(None), 1.0)
+    bounds = [(np.arange(m)[:, None], single), (pairs, jam)]
+    found = bound._larger_sets(bounds, m, 4, 0.0, bound._Reporter(None), 1.0)
     value = {(i,): v for i, v in enumerate(single)} | {
         tuple(p): v for p, v in zip(pairs.tolist(), jam, strict=True)
     }
