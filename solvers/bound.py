@@ -392,17 +392,16 @@ def interference_slot_bound(
     if q == largest:
         return best * scenario.bandwidth, q
     bounds = [(g.sets, g.set_values()) for g in groups]  # (sets, P) of 1 .. q GUs
+    if sum(math.comb(m, k) for k in range(q + 1, largest + 1)) <= MAX_LARGER_SETS:
+        unit = scenario.bandwidth / 1e6
+        return _larger_sets(bounds, m, largest, best, report, unit) * scenario.bandwidth, q
     subsets, values = bounds[-1]  # the q-subsets
     ranked = [np.sort(values[(subsets == g).any(-1)])[::-1] for g in range(m)]
-    averaged = best
     for k in range(q + 1, largest + 1):
         c = math.comb(k - 1, q - 1)
         top = np.sort([r[:c].sum() for r in ranked])[::-1]
-        averaged = max(averaged, float(top[:k].sum()) / q / c)
-    if sum(math.comb(m, k) for k in range(q + 1, largest + 1)) <= MAX_LARGER_SETS:
-        unit = scenario.bandwidth / 1e6
-        averaged = min(averaged, _larger_sets(bounds, m, largest, best, report, unit))
-    return averaged * scenario.bandwidth, q
+        best = max(best, float(top[:k].sum()) / q / c)
+    return best * scenario.bandwidth, q
 
 
 def _larger_sets(
@@ -425,8 +424,10 @@ def _larger_sets(
     multipliers, scaled until they cover exactly, so its tolerance never enters. lambda =
     1 / C(|S| - 1, q - 1) on the q-subsets covers S; its value, sum_{Q in S} P(Q) / C(..),
     bounds LP(S) from above, so the sets are taken by that value, largest first, and the rest
-    skipped once it falls below the largest certificate found. `unit` turns bit/s/Hz into the
-    reported Mbit/s."""
+    skipped once it falls below the largest certificate found. Each set's value is at most
+    its subset average, and that at most `interference_slot_bound`'s top_c bound for its size
+    (sum_{Q in S} P(Q) <= (1/q) sum_{m in S} top_c(m)), so this is never above that bound.
+    `unit` turns bit/s/Hz into the reported Mbit/s."""
     q = len(bounds)
     value = {}
     for sets, values in bounds:
