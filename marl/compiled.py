@@ -1,13 +1,14 @@
 """The on-board executor compiled by numba (the `onboard` extra): an agent's input, built
 from its own observation, and its network's step, each one compiled call.
 
-At batch 1 the numpy executor's time is its calls (`marl.deploy`): dozens of numpy calls for
-an entity agent's step and its input, each a microsecond or more, around a few tens of
-thousands of multiply-adds. Compiled, the arithmetic is what is left, and absent tokens cost
-nothing. The kernels read the numpy executor's own arrays (`StackedNetworks`, `OnboardInputs`),
-so the two compute the same function: the Q-values agree with torch's to float32 rounding and
-the inputs with the batched ones bit for bit, each float32 operation done in numpy's order
-(the executor tests of tests/test_networks.py and tests/test_interface.py run on both).
+At batch 1 the numpy executor's time is its calls (`marl.deploy`): dozens of numpy calls for an
+entity agent's step and its input, each a microsecond or more, around a few tens of thousands
+of multiply-adds. Compiled, the arithmetic is what is left, and absent tokens cost nothing. The
+kernels read the numpy executor's own arrays (`StackedNetworks`, `OnboardInputs`; dense layers'
+weights transposed for `_dot`), so the two compute the same function: the Q-values agree with
+torch's to float32 rounding and the inputs with the batched ones bit for bit, each float32
+operation done in numpy's order (the executor tests of tests/test_networks.py and
+tests/test_interface.py run on both).
 """
 
 from __future__ import annotations
@@ -61,6 +62,19 @@ def _affine(x, w, b, out):
         if xi != 0.0:
             for j in range(out.shape[0]):
                 out[j] += xi * w[i, j]
+
+
+@_jit
+def _dot(x, wt, b, out):
+    """out = x @ wt.T + b for x [I], wt [J, I] (the weights transposed), b [J]: each output
+    one dot product over contiguous memory, which LLVM vectorizes; for dense inputs, where
+    `_affine`'s updates of every output for each input are bound by its stores (1.5-2x
+    slower at the sizes of these networks)."""
+    for j in range(out.shape[0]):
+        s = b[j]
+        for i in range(x.shape[0]):
+            s += x[i] * wt[j, i]
+        out[j] = s
 
 
 @_jit
@@ -177,13 +191,13 @@ def _network(x, h, out_h, wf, wt, wi, it):
     tw_out, tb_out, moves_t = _f4(wf, wt, TW_OUT), _f4(wf, wt, TB_OUT), _f2(wf, wt, MOVES_T)
     ts_w, ts_b, spot_index = _f3(wf, wt, TS_W), _f3(wf, wt, TS_B), _i1(wi, it, SPOT)
     m_, hid = h.shape[0], h.shape[2]
-    a0 = w_out.shape[2]
-    levels = pu_w2.shape[2] if per_uav else 0
+    a0 = w_out.shape[1]
+    levels = pu_w2.shape[1] if per_uav else 0
     n_pu = grid.shape[1] if per_uav else 0
     q_sum = np.zeros(a0 + n_pu * levels, F32)
     emb = np.empty(hid, F32)
     # The entity encoder's scratch (of size one for the FC agent, which uses none of it).
-    g_, n_, e = grid.shape[0], grid.shape[1], t_w2.shape[3]
+    g_, n_, e = grid.shape[0], grid.shape[1], t_w2.shape[2]
     own_x = np.empty(own_index.shape[0], F32)
     tokens = np.zeros((g_, n_, e), F32)
     present = np.zeros((g_, n_), np.bool_)
@@ -191,8 +205,8 @@ def _network(x, h, out_h, wf, wt, wi, it):
     own = np.empty(e, F32)
     a_ = attend.shape[0]
     d = e // heads if heads else 0
-    query = np.empty(w_q.shape[2], F32)
-    concat = np.empty(w_emb.shape[1], F32)
+    query = np.empty(w_q.shape[1], F32)
+    concat = np.empty(w_emb.shape[1] if ordered.shape[0] else w_emb.shape[2], F32)
     logits = np.empty(n_, F32)
     if entity:
         _fill(x, grid, raw_dst, raw_src, counts, features, related, uav_g, clip, square)
@@ -206,10 +220,10 @@ def _network(x, h, out_h, wf, wt, wi, it):
     q = np.empty(a0, F32)
     # The heads' scratch, made once for every member.
     weighted = np.zeros(2, F32)
-    e_t = tw_token.shape[3]
-    from_x = np.empty(tw_x.shape[2], F32)
+    e_t = tw_token.shape[2]
+    from_x = np.empty(tw_x.shape[1], F32)
     hid_t = np.empty(e_t, F32)
-    e2 = pu_wh.shape[2]
+    e2 = pu_wh.shape[1]
     base_u = np.empty(e2, F32)
     hidden_u = np.empty(e2, F32)
     out_u = np.empty(levels, F32)
@@ -218,22 +232,22 @@ def _network(x, h, out_h, wf, wt, wi, it):
             _affine(x, w_in[m], b_in[m, 0], emb)
             _relu(emb)
         else:
-            _affine(own_x, w_own[m], b_own[m, 0], own)
+            _dot(own_x, w_own[m], b_own[m, 0], own)
             _relu(own)
             for g in range(g_):
                 w1, b1, w2, b2 = t_w1[m, g], t_b1[m, g, 0], t_w2[m, g], t_b2[m, g, 0]
                 rows, out = grid[g], tokens[g]
                 for i in range(n_):
                     if present[g, i]:
-                        _affine(rows[i], w1, b1, hidden_t)
+                        _dot(rows[i], w1, b1, hidden_t)
                         _relu(hidden_t)
-                        _affine(hidden_t, w2, b2, out[i])
+                        _dot(hidden_t, w2, b2, out[i])
                     else:
                         out[i, :] = 0.0
             concat[:e] = own
             at = e
             if a_:
-                _affine(own, w_q[m], b_q[m, 0], query)
+                _dot(own, w_q[m], b_q[m, 0], query)
             for a in range(a_):
                 g = attend[a]
                 for head in range(heads):
@@ -268,29 +282,32 @@ def _network(x, h, out_h, wf, wt, wi, it):
                 for i in range(counts[g]):
                     concat[at : at + e] = tokens[g, i]
                     at += e
-            _affine(concat, w_emb[m], b_emb[m, 0], emb)
+            if ordered.shape[0]:  # absent tokens leave zeros in concat: skipped
+                _affine(concat, w_emb[m], b_emb[m, 0], emb)
+            else:
+                _dot(concat, w_emb[m], b_emb[m, 0], emb)
             _relu(emb)
         # GRU (torch's gate order r, z, n).
         hm = h[m, 0]
-        _affine(emb, w_ih[m], b_ih[m, 0], gi)
-        _affine(hm, w_hh[m], b_hh[m, 0], gh)
+        _dot(emb, w_ih[m], b_ih[m, 0], gi)
+        _dot(hm, w_hh[m], b_hh[m, 0], gh)
         new = out_h[m, 0]
         for j in range(hid):
             r = F32(1.0) / (F32(1.0) + np.exp(-(gi[j] + gh[j])))
             z = F32(1.0) / (F32(1.0) + np.exp(-(gi[hid + j] + gh[hid + j])))
             nn = np.tanh(gi[2 * hid + j] + r * gh[2 * hid + j])
             new[j] = nn + z * (hm[j] - nn)
-        _affine(new, w_out[m], b_out[m, 0], q)
+        _dot(new, w_out[m], b_out[m, 0], q)
         if toward:
             weighted[:] = 0.0
-            _affine(new, tw_x[m], tb_x[m, 0], from_x)
+            _dot(new, tw_x[m], tb_x[m, 0], from_x)
             for a in range(attend.shape[0]):
                 g = attend[a]
                 keys, w, wo = tokens[g], tw_token[m, a], tw_out[m, a]
                 base = from_x[a * e_t : (a + 1) * e_t]
                 for i in range(grid.shape[1]):
                     if present[g, i]:
-                        _affine(keys[i], w, base, hid_t)
+                        _dot(keys[i], w, base, hid_t)
                         _relu(hid_t)
                         wgt = tb_out[m, a, 0, 0]
                         for c in range(e_t):
@@ -311,12 +328,12 @@ def _network(x, h, out_h, wf, wt, wi, it):
         for j in range(a0):
             q_sum[j] += q[j]
         if per_uav:
-            _affine(new, pu_wh[m], pu_b1[m, 0], base_u)
+            _dot(new, pu_wh[m], pu_b1[m, 0], base_u)
             keys, w1, w2, b2 = tokens[pu_group], pu_wt[m], pu_w2[m], pu_b2[m, 0]
             for u in range(n_pu):
-                _affine(keys[u], w1, base_u, hidden_u)
+                _dot(keys[u], w1, base_u, hidden_u)
                 _relu(hidden_u)
-                _affine(hidden_u, w2, b2, out_u)
+                _dot(hidden_u, w2, b2, out_u)
                 for j in range(levels):
                     q_sum[a0 + u * levels + j] += out_u[j]
     return q_sum
@@ -331,19 +348,22 @@ class CompiledNetworks:
         self.size, self.hidden = s.size, s.hidden
         t = s.tokens if s.entity else None
         attended = s.entity and len(s.attend) > 0
+        # The weights of dense inputs transposed, for `_dot` ([.., out, in]).
+        tr = lambda w: np.swapaxes(w, -1, -2)  # noqa: E731
         floats = [
             none3 if s.entity else s.w_in,
             none3 if s.entity else s.b_in,
             t.grid if t else none3,
             np.zeros(t.grid.shape[:2]) if t else np.zeros((1, 1)),
-            *((s.w_own, s.b_own) if t else (none3, none3)),
-            *((s.t_w1, s.t_b1, s.t_w2, s.t_b2) if t else (none4,) * 4),
-            s.w_q if attended else none3,
+            *((tr(s.w_own), s.b_own) if t else (none3, none3)),
+            *((tr(s.t_w1), s.t_b1, tr(s.t_w2), s.t_b2) if t else (none4,) * 4),
+            tr(s.w_q) if attended else none3,
             s.b_q if attended else none3,
-            *((s.w_emb, s.b_emb) if t else (none3, none3)),
-            s.w_ih, s.b_ih, s.w_hh, s.b_hh, s.w_out, s.b_out,
-            *((s.pu_wh, s.pu_wt, s.pu_b1, s.pu_w2, s.pu_b2) if s.per_uav else (none3,) * 5),
-            *((s.tw_x, s.tb_x, s.tw_token, s.tw_out, s.tb_out, s.moves_t) if s.toward
+            *(((s.w_emb if len(s.ordered) else tr(s.w_emb)), s.b_emb) if t else (none3, none3)),
+            tr(s.w_ih), s.b_ih, tr(s.w_hh), s.b_hh, tr(s.w_out), s.b_out,
+            *((tr(s.pu_wh), tr(s.pu_wt), s.pu_b1, tr(s.pu_w2), s.pu_b2) if s.per_uav
+              else (none3,) * 5),
+            *((tr(s.tw_x), s.tb_x, tr(s.tw_token), s.tw_out, s.tb_out, s.moves_t) if s.toward
               else (none3, none3, none4, none4, none4, np.zeros((2, 1)))),
             *((s.ts_w, s.ts_b) if s.toward and s.spot else (none3, none3)),
             [MARGIN_CLIP, s.reach2 if s.toward else 0.0],
