@@ -10,8 +10,9 @@ from marl.config import TrainConfig, flat_settings, load_recipe
 from .conftest import ROOT, run_module
 
 RECIPES = sorted((ROOT / "configs").glob("*.yaml"))
-# Recipes of a budget rather than of a shipped checkpoint (docs/results.md, "Time to quality").
-UNSHIPPED = {"hc_qmix_tapc_30min"}
+# Recipes of a budget rather than of a shipped checkpoint (docs/results.md, "Time to quality",
+# "The four schemes at one budget").
+UNSHIPPED = {f"hc_qmix_{scheme}_30min" for scheme in ("tapc", "tpc", "tc", "fdma_tac")}
 SHIPPED = [p for p in RECIPES if p.stem not in UNSHIPPED]
 
 
