@@ -206,7 +206,11 @@ def _network(x, h, out_h, wf, wt, wi, it):
     a_ = attend.shape[0]
     d = e // heads if heads else 0
     query = np.empty(w_q.shape[1], F32)
-    concat = np.empty(w_emb.shape[1] if ordered.shape[0] else w_emb.shape[2], F32)
+    # [own, pooled and max of each attended group, each ordered token]: the embedding's input
+    ordered_tokens = 0
+    for g in ordered:
+        ordered_tokens += counts[g]
+    concat = np.empty(e * (1 + 2 * a_ + ordered_tokens), F32)
     logits = np.empty(n_, F32)
     if entity:
         _fill(x, grid, raw_dst, raw_src, counts, features, related, uav_g, clip, square)
@@ -339,6 +343,11 @@ def _network(x, h, out_h, wf, wt, wi, it):
     return q_sum
 
 
+def _wt(w: np.ndarray) -> np.ndarray:
+    """A dense layer's weights [.., in, out] as `_dot` reads them, [.., out, in]."""
+    return np.swapaxes(w, -1, -2)
+
+
 class CompiledNetworks:
     """A `StackedNetworks` run by one compiled call a step: same arrays, same interface."""
 
@@ -348,22 +357,21 @@ class CompiledNetworks:
         self.size, self.hidden = s.size, s.hidden
         t = s.tokens if s.entity else None
         attended = s.entity and len(s.attend) > 0
-        # The weights of dense inputs transposed, for `_dot` ([.., out, in]).
-        tr = lambda w: np.swapaxes(w, -1, -2)  # noqa: E731
         floats = [
             none3 if s.entity else s.w_in,
             none3 if s.entity else s.b_in,
             t.grid if t else none3,
             np.zeros(t.grid.shape[:2]) if t else np.zeros((1, 1)),
-            *((tr(s.w_own), s.b_own) if t else (none3, none3)),
-            *((tr(s.t_w1), s.t_b1, tr(s.t_w2), s.t_b2) if t else (none4,) * 4),
-            tr(s.w_q) if attended else none3,
+            *((_wt(s.w_own), s.b_own) if t else (none3, none3)),
+            *((_wt(s.t_w1), s.t_b1, _wt(s.t_w2), s.t_b2) if t else (none4,) * 4),
+            _wt(s.w_q) if attended else none3,
             s.b_q if attended else none3,
-            *(((s.w_emb if len(s.ordered) else tr(s.w_emb)), s.b_emb) if t else (none3, none3)),
-            tr(s.w_ih), s.b_ih, tr(s.w_hh), s.b_hh, tr(s.w_out), s.b_out,
-            *((tr(s.pu_wh), tr(s.pu_wt), s.pu_b1, tr(s.pu_w2), s.pu_b2) if s.per_uav
+            # An ordered token's absent rows are zeros that `_affine` skips (see `_network`).
+            *(((s.w_emb if s.ordered else _wt(s.w_emb)), s.b_emb) if t else (none3,) * 2),
+            _wt(s.w_ih), s.b_ih, _wt(s.w_hh), s.b_hh, _wt(s.w_out), s.b_out,
+            *((_wt(s.pu_wh), _wt(s.pu_wt), s.pu_b1, _wt(s.pu_w2), s.pu_b2) if s.per_uav
               else (none3,) * 5),
-            *((tr(s.tw_x), s.tb_x, tr(s.tw_token), s.tw_out, s.tb_out, s.moves_t) if s.toward
+            *((_wt(s.tw_x), s.tb_x, _wt(s.tw_token), s.tw_out, s.tb_out, s.moves_t) if s.toward
               else (none3, none3, none4, none4, none4, np.zeros((2, 1)))),
             *((s.ts_w, s.ts_b) if s.toward and s.spot else (none3, none3)),
             [MARGIN_CLIP, s.reach2 if s.toward else 0.0],
