@@ -177,13 +177,18 @@ def _algorithm_config(algorithm: str):
 
 def _fields(config) -> dict[str, type]:
     """A BenchMARL config dataclass's settings and the Python type a recipe gives each (its
-    default's type: the dataclasses annotate some as strings)."""
+    default's type, or for a default of None the type its annotation makes optional: the
+    dataclasses annotate them as strings such as 'Optional[int]')."""
     defaults = dataclasses.asdict(config.get_from_yaml())
-    return {
-        f.name: type(defaults[f.name])
-        for f in dataclasses.fields(config)
-        if type(defaults[f.name]) in (bool, int, float, str)
-    }
+    kinds = {"bool": bool, "int": int, "float": float, "str": str}
+    fields = {}
+    for f in dataclasses.fields(config):
+        kind = type(defaults[f.name])
+        if defaults[f.name] is None:
+            kind = kinds.get(str(f.type).removeprefix("Optional[").removesuffix("]"))
+        if kind in kinds.values():
+            fields[f.name] = kind
+    return fields
 
 
 def _activation(name: str, path):
@@ -234,6 +239,11 @@ def train(run: BenchmarlRun, log=print):
     config.loggers, config.create_json, config.render = ["csv"], False, False
     config.save_folder = str((out / "benchmarl").resolve())
     config.checkpoint_at_end = False
+    if config.exploration_anneal_frames is None and run.frames is None and run.minutes:
+        # BenchMARL anneals exploration over a third of max_n_frames, which a run bounded by
+        # minutes sets out of reach (it would explore as at the start throughout): a third of
+        # its default budget anneals where BenchMARL's defaults do.
+        config.exploration_anneal_frames = config.get_exploration_anneal_frames(False)
     config.max_n_frames = run.frames or (10**12 if run.minutes else config.max_n_frames)
     # Batches of whole episodes, as close to BenchMARL's frames per batch as whole episodes
     # come: every collection then ends at a slot T.

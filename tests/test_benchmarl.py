@@ -117,6 +117,23 @@ def test_a_recurrent_export_decides_as_benchmarls_gru_over_an_episode(tiny, tmp_
         assert not np.allclose(stateless[1:], logits[1:], atol=1e-3)
 
 
+@pytest.mark.parametrize(
+    ("anneal", "expected"), [("", 1_000_000), ("exploration_anneal_frames: 900", 900)]
+)
+def test_a_run_bounded_by_minutes_anneals_exploration(tmp_path, anneal, expected):
+    """BenchMARL anneals epsilon over a third of max_n_frames, which --minutes sets out of
+    reach: the run anneals over a third of BenchMARL's default budget, or the recipe's own."""
+    from experiments.benchmarl import BenchmarlRun, train
+
+    path = tmp_path / "recipe.yaml"
+    path.write_text(f"experiment: {{off_policy_n_optimizer_steps: 1, {anneal}}}\n")
+    run = BenchmarlRun(
+        "qmix", "scenarios/tiny.yaml", minutes=0.01, envs=8, out=str(tmp_path), config=str(path)
+    )
+    _, experiment = train(run, log=lambda line: None)
+    assert experiment.config.get_exploration_anneal_frames(on_policy=False) == expected
+
+
 def test_bad_settings_are_one_line():
     proc = run_module("experiments.benchmarl", "--algorithm", "sac")
     assert proc.returncode == 2 and "--algorithm: unknown value 'sac'" in proc.stderr
@@ -148,7 +165,9 @@ def test_a_recipes_reward_scale_is_what_benchmarl_learns_from(tmp_path):
 def test_the_shipped_library_recipes_load(path):
     from experiments.benchmarl import load_library_recipe
 
-    for algorithm in ("mappo", "ippo"):
+    # A recipe is named after its algorithm (mappo.yaml serves ippo too).
+    algorithms = ("mappo", "ippo") if path.stem.startswith("mappo") else (path.stem,)
+    for algorithm in algorithms:
         assert load_library_recipe(path, algorithm)["experiment"]["lr"] > 0
 
 
