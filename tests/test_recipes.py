@@ -12,7 +12,7 @@ from .conftest import ROOT, run_module
 RECIPES = sorted((ROOT / "configs").glob("*.yaml"))
 # Recipes of a budget rather than of a shipped checkpoint (docs/results.md, "Time to quality",
 # "The four schemes at one budget").
-UNSHIPPED = {f"hc_qmix_{scheme}_30min" for scheme in ("tapc", "tpc", "tc", "fdma_tac")}
+UNSHIPPED = {"hc_qmix_tapc_30min"}
 SHIPPED = [p for p in RECIPES if p.stem not in UNSHIPPED]
 
 
