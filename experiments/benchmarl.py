@@ -239,12 +239,13 @@ def train(run: BenchmarlRun, log=print):
     config.loggers, config.create_json, config.render = ["csv"], False, False
     config.save_folder = str((out / "benchmarl").resolve())
     config.checkpoint_at_end = False
-    if config.exploration_anneal_frames is None and run.frames is None and run.minutes:
+    if run.minutes and run.frames is None:
         # BenchMARL anneals exploration over a third of max_n_frames, which a run bounded by
         # minutes sets out of reach (it would explore as at the start throughout): a third of
         # its default budget anneals where BenchMARL's defaults do.
-        config.exploration_anneal_frames = config.get_exploration_anneal_frames(False)
-    config.max_n_frames = run.frames or (10**12 if run.minutes else config.max_n_frames)
+        if config.exploration_anneal_frames is None:
+            config.exploration_anneal_frames = config.get_exploration_anneal_frames(False)
+        config.max_n_frames = 10**12
     # Batches of whole episodes, as close to BenchMARL's frames per batch as whole episodes
     # come: every collection then ends at a slot T.
     horizon = scenario.horizon
