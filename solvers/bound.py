@@ -50,8 +50,10 @@ from env.plan import Metrics
 from solvers.fairness_bound import (
     MAX_USERS,
     fairness_weighted_bound,
+    hover_rates,
     jain_profile,
     subset_bounds,
+    weight_cuts,
 )
 
 POWER_BOXES = 12  # initial intervals per GU power in [0, Pmax] (`power_edges`)
@@ -148,11 +150,12 @@ def distance_edges(scenario: Scenario) -> np.ndarray:
     return np.concatenate([near, rest])
 
 
-def _leaf_bounds(near, far, tail, set_id, lo, hi) -> np.ndarray:
+def _leaf_bounds(near, far, tail, weight, set_id, lo, hi) -> np.ndarray:
     """Bound 2 of each leaf (a set `set_id` [L] and its power box [lo, hi] [L, s]), in
     bit/s/Hz: per GU the maximum over the distance intervals of log2(1 + SINR) with its own
-    power at hi and the others' at lo, summed over the set's GUs. Leaves are taken a set at
-    a time, so that the set's tables are read in place rather than copied per leaf."""
+    power at hi and the others' at lo, summed over the set's GUs with their `weight` [n, s].
+    Leaves are taken a set at a time, so that the set's tables are read in place rather than
+    copied per leaf."""
     out = np.zeros(len(set_id))
     order = np.argsort(set_id, kind="stable")
     starts = np.flatnonzero(np.diff(set_id[order], prepend=-1))
@@ -164,16 +167,16 @@ def _leaf_bounds(near, far, tail, set_id, lo, hi) -> np.ndarray:
             low, h = lo[rows], hi[rows]
             interference = np.einsum("lj,ijk->lik", low, far[n])  # [L, s, K]
             inner = (h[..., None] * near[n] / (1.0 + interference)).max(-1)  # [L, s]
-            out[rows] = np.log2(1.0 + np.maximum(inner, h * tail[n])).sum(-1)
+            out[rows] = np.log2(1.0 + np.maximum(inner, h * tail[n])) @ weight[n]
     return out
 
 
-def _hover_values(own, cross, set_id, p) -> np.ndarray:
+def _hover_values(own, cross, weight, set_id, p) -> np.ndarray:
     """The sum rate (bit/s/Hz) with each GU of the set at power p [L, s] and a UAV right
     above it (d_m = 0, every interferer at its GU-GU distance): a plan's value where d_min = 0,
     so a lower bound on the best; the refinement reports how far the bound is above it."""
     interference = np.einsum("lj,lij->li", p, cross[set_id])
-    return np.log2(1.0 + p * own[set_id] / (1.0 + interference)).sum(-1)
+    return (np.log2(1.0 + p * own[set_id] / (1.0 + interference)) * weight[set_id]).sum(-1)
 
 
 def _split(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -198,10 +201,17 @@ class _Leaves:
     `discarded`, so that it is never cut again but still counts in every maximum."""
 
     def __init__(
-        self, scenario: Scenario, d_min: np.ndarray, pair: np.ndarray, sets, boxes: int
+        self,
+        scenario: Scenario,
+        d_min: np.ndarray,
+        pair: np.ndarray,
+        sets,
+        boxes: int,
+        weights: np.ndarray | None = None,
     ) -> None:
         n, s = sets.shape
         self.sets = sets
+        self.weight = np.ones(sets.shape) if weights is None else weights[sets]  # [n, s]
         edges = d_min[sets, None] + distance_edges(scenario)  # [n, s, K + 1]
         self.near = _snr_gain(scenario, edges[..., :-1])  # own signal at each interval's start
         self.tail = _snr_gain(scenario, edges[..., -1])  # beyond the last interval
@@ -224,13 +234,20 @@ class _Leaves:
 
     def _bounds(self, rows: np.ndarray) -> np.ndarray:
         return _leaf_bounds(
-            self.near, self.far, self.tail, self.set_id[rows], self.lo[rows], self.hi[rows]
+            self.near,
+            self.far,
+            self.tail,
+            self.weight,
+            self.set_id[rows],
+            self.lo[rows],
+            self.hi[rows],
         )
 
     def _plans(self, rows: np.ndarray) -> float:
         if not self.hover or len(rows) == 0:
             return 0.0
-        return float(_hover_values(self.own, self.cross, self.set_id[rows], self.hi[rows]).max())
+        p = self.hi[rows]
+        return float(_hover_values(self.own, self.cross, self.weight, self.set_id[rows], p).max())
 
     def top(self) -> float:
         return float(max(self.value.max(initial=0.0), self.discarded.max()))
@@ -301,11 +318,16 @@ def _refined(
 
 
 def _all_set_leaves(
-    scenario: Scenario, pair: np.ndarray, d_min: np.ndarray, size: int, boxes: int
+    scenario: Scenario,
+    pair: np.ndarray,
+    d_min: np.ndarray,
+    size: int,
+    boxes: int,
+    weights: np.ndarray | None = None,
 ) -> _Leaves:
     """The leaves (`_Leaves`) of every set of `size` GUs, from `boxes` boxes per power."""
     sets = np.array(list(itertools.combinations(range(scenario.num_users), size)), np.int64)
-    return _Leaves(scenario, d_min, pair, sets, boxes)
+    return _Leaves(scenario, d_min, pair, sets, boxes, weights)
 
 
 def subset_size(scenario: Scenario) -> int:
@@ -355,12 +377,15 @@ def interference_slot_bound(
     boxes: int = POWER_BOXES,
     report: _Reporter | None = None,
     patience: int | None = None,
+    weights: np.ndarray | None = None,
 ) -> tuple[float, int] | None:
     """(bound 2 in bit/s, q) with every GU's serving UAV at least d_min [M] away (default 0,
     which holds in every slot: a positive d_min only removes positions; `certified_bound`
     uses `reach_distances` in the slots before the UAVs can reach every GU). q = min(U, M)
     where every served set is bounded whole (`whole_set_boxes`), else q = `subset_size`, or
-    None when q < 2. `patience`: stop refining once the bound stalls (`_refined`).
+    None when q < 2. `patience`: stop refining once the bound stalls (`_refined`). `weights`
+    [M] >= 0 (where every set is bounded whole): the bound on sum_m weights_m gamma_m instead
+    of the sum rate, each GU's term weighted (`solvers.fairness_bound`, (W)).
 
     Sets of at most q GUs are bounded whole (`_Leaves`). A larger served set S, |S| = k,
     is bounded by its q-subsets: removing interferers only raises a rate, so for every
@@ -377,6 +402,8 @@ def interference_slot_bound(
     q = largest if per_size is not None else subset_size(scenario)
     if q < 2:
         return None
+    if weights is not None and q < largest:
+        raise ValueError("weighted slot bounds need every served set bounded whole")
     per_size = per_size or [boxes] * q
     _, users = scenario.layout()
     pair = np.linalg.norm(users[:, None, :] - users[None, :, :], axis=-1)  # [M,M]
@@ -384,7 +411,7 @@ def interference_slot_bound(
     report = report or _Reporter(None)
     groups = []
     for k, b in enumerate(per_size[:q], 1):
-        groups.append(_all_set_leaves(scenario, pair, d_min, k, b))
+        groups.append(_all_set_leaves(scenario, pair, d_min, k, b, weights))
         report(f"sets of {k} GUs from {b} boxes a power: {len(groups[-1].value):,} leaves")
     rounds = REFINE_ROUNDS if rounds is None else rounds
     _refined(groups, rounds, report, scenario.bandwidth / 1e6, patience)
@@ -559,7 +586,15 @@ def _jain_kept(scenario: Scenario, per_slot: np.ndarray, value: float, report: _
         return (found[0] if found else alone_rate) / 1e6
 
     rows, values = subset_bounds(scenario.num_users, bound_of)
-    lines = jain_profile(rows, values)
+    # Weighted rows (W): the same slot bound, each GU's term weighted.
+    pair = np.linalg.norm(users[:, None, :] - users[None, :, :], axis=-1)
+    own, cross = float(_snr_gain(scenario, 0.0)), _snr_gain(scenario, pair)
+    cuts = weight_cuts(hover_rates(own, cross, scenario.num_uavs))
+    for k, weights in enumerate(cuts, 1):
+        report(f"weighted rows for Jain's index: {k} of {len(cuts)}")
+        found, _ = interference_slot_bound(scenario, patience=FAIR_PATIENCE, weights=weights)
+        rows, values = np.vstack([rows, weights]), np.append(values, found / 1e6)
+    lines = jain_profile(rows, values, value / 1e6)
     return fairness_weighted_bound(per_slot / 1e6, lines, scenario.num_users) * scenario.slot / 1e3
 
 

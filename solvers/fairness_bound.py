@@ -24,6 +24,22 @@ pi >= 0 on the rows of (P) and kappa >= 0 on 1^T a >= sigma, with mu = sum_G pi_
 The QP (cvxpy, Clarabel) gives the multipliers; (*) is evaluated from them exactly, so the
 solver's tolerance never enters the certificate (`min_square_lines`).
 
+Sets alone leave (P) loose: time-sharing the served sets of (P)'s vertices would give every
+GU its share at almost the best sum rate, which no slot's rates allow where GUs jam each other.
+A weighted row is as valid: for weights lambda >= 0, every slot's rates satisfy
+
+    lambda^T r <= h(lambda) = max over the slot's plans of sum_m lambda_m r_m,       (W)
+
+and `solvers.bound` bounds h(lambda) from above as it bounds the sum rate, each GU's term (the
+same per-GU bound) weighted by lambda_m: a non-negative combination of upper bounds bounds the
+combination. Any lambda >= 0 gives a valid row; where it cuts depends on it. `weight_cuts`
+takes the rows that support what hovering plans reach (`hover_rates`) at the least-square
+point of each of `CUTS` sum rates: at the minimum of |a|^2 over the hull of those rates with
+1^T a >= sigma, with multiplier kappa, the hull's supporting plane there has the normal
+(kappa 1 - 2 a)_+, heavy on the GUs that are hard to serve, so the row cuts away the fair
+averages (P) alone would allow. On paper seed 0 eight such rows take the bound on Gamma_f from
+287.9 to 270.4 Gbit.
+
 The slots are coupled through Z_t = sum_{s <= t} S_s = t sigma_t, with 0 <= S_t <= b_t.
 Abel's summation gives sum_t psi_t S_t = psi_T Z_T + sum_{t < T} Z_t (psi_t - psi_{t+1}) for
 any psi_t >= eta_t (S_t >= 0); `fairness_weighted_bound` maximizes the right side over the
@@ -44,6 +60,10 @@ import numpy as np
 
 MAX_USERS = 6  # GUs at most for bounding every one of their 2^M - 1 sets
 SIGMA_POINTS = 64  # sum rates at which m(sigma) is bounded (`jain_profile`)
+CUTS = 8  # weighted rows (W) added to (P) (`weight_cuts`)
+CUT_FROM, CUT_TO = 0.8, 0.98  # their sum rates, shares of the best hovering sum rate
+HOVER_POINTS = 20_000  # hovering rate vectors at most (`hover_rates`)
+HOVER_LEVELS = (0.05, 0.1, 0.2, 0.35, 0.5, 0.7, 1.0)  # their powers, shares of Pmax
 SIGMA_FROM = 0.7  # the lowest of them, a share of the largest sum rate (below: eta <= 1)
 CELLS = 6000  # cells of the cumulative sum rate Z_t (`fairness_weighted_bound`)
 
@@ -83,10 +103,53 @@ def min_square_lines(rows: np.ndarray, values: np.ndarray, sigmas) -> np.ndarray
     return np.array(lines)
 
 
-def jain_profile(rows: np.ndarray, values: np.ndarray) -> np.ndarray:
+def hover_rates(own: float, cross: np.ndarray, num_uavs: int) -> np.ndarray:
+    """Rate vectors [K, M] (bit/s/Hz) of slots a plan can fly where d_min = 0: every served set
+    of at most U GUs, a UAV right above each, every GU's power on the ladder `HOVER_LEVELS`
+    (its first levels only, where more would exceed `HOVER_POINTS` vectors). `own` is
+    Pmax g(0) / N, `cross[i, j]` Pmax g(D_ij) / N, GU j's interference at a UAV above GU i."""
+    m = len(cross)
+    sizes = range(1, min(num_uavs, m) + 1)
+    levels = len(HOVER_LEVELS)
+    while levels > 2 and sum(math.comb(m, k) * levels**k for k in sizes) > HOVER_POINTS:
+        levels -= 1
+    ladder = np.array(HOVER_LEVELS[-levels:])
+    out = []
+    for k in sizes:
+        powers = ladder[np.array(list(itertools.product(range(levels), repeat=k)))]  # [L^k, k]
+        for served in itertools.combinations(range(m), k):
+            between = cross[np.ix_(served, served)] * (1.0 - np.eye(k))
+            rates = np.zeros((len(powers), m))
+            rates[:, served] = np.log2(1.0 + powers * own / (1.0 + powers @ between.T))
+            out.append(rates)
+    return np.concatenate(out)
+
+
+def weight_cuts(points: np.ndarray, count: int = CUTS) -> list[np.ndarray]:
+    """Weights lambda >= 0 (largest 1) for the rows (W) (module docstring): the normals
+    (kappa 1 - 2 a)_+ of the hull of `points` [K, M] at its least-square points a with
+    1^T a >= sigma, kappa that constraint's multiplier (cvxpy, Clarabel), at `count` sum
+    rates sigma from `CUT_FROM` to `CUT_TO` of the largest. Only where the rows cut is
+    decided here: every lambda >= 0 gives a valid row."""
+    share = cp.Variable(len(points), nonneg=True)
+    sigma, average = cp.Parameter(), points.T @ share
+    total = cp.sum(average) >= sigma
+    problem = cp.Problem(cp.Minimize(cp.sum_squares(average)), [cp.sum(share) == 1, total])
+    top, out = float(points.sum(1).max()), []
+    for s in np.linspace(CUT_FROM * top, CUT_TO * top, count):
+        sigma.value = s
+        problem.solve(solver=cp.CLARABEL)
+        if problem.status != cp.OPTIMAL:
+            continue
+        normal = np.maximum(float(total.dual_value) - 2.0 * average.value, 0.0)
+        if normal.max() > 0:
+            out.append(normal / normal.max())
+    return out
+
+
+def jain_profile(rows: np.ndarray, values: np.ndarray, top: float) -> np.ndarray:
     """`min_square_lines` at `SIGMA_POINTS` sum rates from `SIGMA_FROM` top to top, the bound
-    of every GU together (the last row)."""
-    top = float(values[-1])
+    of every GU together."""
     return min_square_lines(rows, values, np.linspace(SIGMA_FROM * top, top, SIGMA_POINTS))
 
 

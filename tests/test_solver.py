@@ -421,8 +421,9 @@ def test_sets_bounded_through_their_subsets_stay_above_the_whole_set_bound(monke
     sc = load_scenario(ROOT / "scenarios" / "tiny.yaml").replace(
         num_uavs=3, num_users=5, area=800.0, seed=4
     )
+    whole_kinds = ("interference", "interference, Jain kept")  # every served set whole
     whole = bound.certified_bound(sc)
-    assert whole.kind == "interference" and bound.subset_size(sc) == 3
+    assert whole.kind in whole_kinds and bound.subset_size(sc) == 3
     free = float(bound.interference_free_slot_bounds(sc).sum()) * sc.slot / 1e9
     other, larger_sets = sc.replace(seed=0), bound.MAX_LARGER_SETS
     exact, _ = bound.interference_slot_bound(other)  # every set whole
@@ -430,7 +431,7 @@ def test_sets_bounded_through_their_subsets_stay_above_the_whole_set_bound(monke
     monkeypatch.setattr(bound, "MAX_BOXES", pairs_budget)
     assert bound.whole_set_boxes(sc) == [12, 12, 5]  # C(5, 3) 5^3 <= the budget < C(5, 3) 6^3
     fewer = bound.certified_bound(sc)
-    assert fewer.kind == "interference" and whole.gbit <= fewer.gbit
+    assert fewer.kind in whole_kinds and whole.total_gbit <= fewer.total_gbit
     monkeypatch.setattr(bound, "MAX_TABLE", 0)  # no set size bounded whole
     for budget, q in ((pairs_budget, 2), (pairs_budget - 1, 1)):
         monkeypatch.setattr(bound, "MAX_BOXES", budget)
@@ -438,7 +439,7 @@ def test_sets_bounded_through_their_subsets_stay_above_the_whole_set_bound(monke
         relaxed = bound.certified_bound(sc)
         if q == 2:
             assert relaxed.kind == "interference, sets of 2"
-            assert whole.gbit <= fewer.gbit < relaxed.gbit < free
+            assert whole.total_gbit <= fewer.total_gbit < relaxed.total_gbit < free
             # Each set of 3 by its own linear program, below the averages over all GUs (on a
             # layout where sets of 3 carry more than pairs) and still above the whole sets'.
             by_set, _ = bound.interference_slot_bound(other, rounds=40)
