@@ -60,12 +60,12 @@ import numpy as np
 
 MAX_USERS = 6  # GUs at most for bounding every one of their 2^M - 1 sets
 SIGMA_POINTS = 64  # sum rates at which m(sigma) is bounded (`jain_profile`)
+SIGMA_FROM = 0.7  # the lowest of them, a share of the largest sum rate (below: eta <= 1)
+CELLS = 6000  # cells of the cumulative sum rate Z_t (`fairness_weighted_bound`)
 CUTS = 8  # weighted rows (W) added to (P) (`weight_cuts`)
 CUT_FROM, CUT_TO = 0.8, 0.98  # their sum rates, shares of the best hovering sum rate
 HOVER_POINTS = 20_000  # hovering rate vectors at most (`hover_rates`)
 HOVER_LEVELS = (0.05, 0.1, 0.2, 0.35, 0.5, 0.7, 1.0)  # their powers, shares of Pmax
-SIGMA_FROM = 0.7  # the lowest of them, a share of the largest sum rate (below: eta <= 1)
-CELLS = 6000  # cells of the cumulative sum rate Z_t (`fairness_weighted_bound`)
 
 
 def subset_bounds(
@@ -106,7 +106,7 @@ def min_square_lines(rows: np.ndarray, values: np.ndarray, sigmas) -> np.ndarray
 def hover_rates(own: float, cross: np.ndarray, num_uavs: int) -> np.ndarray:
     """Rate vectors [K, M] (bit/s/Hz) of slots a plan can fly where d_min = 0: every served set
     of at most U GUs, a UAV right above each, every GU's power on the ladder `HOVER_LEVELS`
-    (its first levels only, where more would exceed `HOVER_POINTS` vectors). `own` is
+    (its top levels only, where more would exceed `HOVER_POINTS` vectors). `own` is
     Pmax g(0) / N, `cross[i, j]` Pmax g(D_ij) / N, GU j's interference at a UAV above GU i."""
     m = len(cross)
     sizes = range(1, min(num_uavs, m) + 1)
