@@ -138,7 +138,10 @@ def weight_cuts(points: np.ndarray, count: int = CUTS) -> list[np.ndarray]:
     top, out = float(points.sum(1).max()), []
     for s in np.linspace(CUT_FROM * top, CUT_TO * top, count):
         sigma.value = s
-        problem.solve(solver=cp.CLARABEL)
+        try:
+            problem.solve(solver=cp.CLARABEL)
+        except cp.SolverError:  # no row here: the others, and (P), still hold
+            continue
         if problem.status != cp.OPTIMAL:
             continue
         normal = np.maximum(float(total.dual_value) - 2.0 * average.value, 0.0)
