@@ -35,7 +35,7 @@ def _pareto(vectors: np.ndarray) -> np.ndarray:
 
 JAMMED = {"uav_start": [[520.0, 950.0], [4500.0, 950.0]], "area": 5000.0}
 JAMMED["user_positions"] = [[500.0, 1000.0], [560.0, 1000.0], [4500.0, 1000.0]]
-# Two GUs 250 m apart, the third 700 m from them, the UAVs starting above GUs 0 and 2.
+# Two GUs 250 m apart, the third 716 m and 949 m from them, the UAVs above GUs 0 and 2.
 SPREAD = {"uav_start": [[500.0, 1000.0], [1400.0, 1300.0]], "area": 2000.0}
 SPREAD["user_positions"] = [[500.0, 1000.0], [750.0, 1000.0], [1400.0, 1300.0]]
 
@@ -43,7 +43,7 @@ SPREAD["user_positions"] = [[500.0, 1000.0], [750.0, 1000.0], [1400.0, 1300.0]]
 @pytest.mark.parametrize("layout", [JAMMED, SPREAD], ids=["jammed", "spread"])
 def test_jain_kept_holds_above_the_exhaustive_optimum_and_below_the_sum_rate_bound(layout):
     """Two UAVs and three GUs, two of them close enough to jam each other when served
-    together (60 m apart, the third 4 km away; or 250 m, the third 700 m away), three slots.
+    together (60 m apart, the third 4 km away; or 250 m, the third over 700 m away), three slots.
     Every slot's rates over a grid of positions within reach of the starts, every matching and
     power level, and every sequence of them, scored by eq. (9): the best is below the bound,
     and the bound is below the sum-rate bound, since a fair team must give the near pair time
@@ -108,7 +108,7 @@ def test_the_weighted_slot_bound_holds_above_every_weighted_slot_of_a_grid():
     """(W): for weights lambda >= 0, sum_m lambda_m r_m over every slot of a grid of UAV
     positions, associations and powers stays below the weighted slot bound, which is within
     4% of the grid's best (the grid is coarse); weights of ones give the sum-rate bound, bit
-    for bit. Two GUs 250 m apart jam each other, the third is 900 m away."""
+    for bit. Two GUs 250 m apart jam each other, the third is over 700 m away."""
     from solvers.bound import FAIR_PATIENCE, interference_slot_bound
 
     sc = load_scenario(ROOT / "scenarios" / "tiny.yaml").replace(
@@ -125,7 +125,7 @@ def test_the_weighted_slot_bound_holds_above_every_weighted_slot_of_a_grid():
         assert best <= bound <= 1.04 * best
 
 
-def test_weighted_rows_support_the_hovering_rates_and_lower_the_bound(monkeypatch):
+def test_weighted_rows_are_drawn_from_the_hovering_rates_and_lower_the_bound(monkeypatch):
     """`hover_rates` serves at most U GUs a slot; `weight_cuts` gives a row at each of its
     sum rates, weights >= 0 with largest 1, not all alike. On the exhaustive instance above
     the rows lower the bound on Gamma_f, which that test shows still holds above the best
