@@ -67,12 +67,23 @@ def _affine(x, w, b, out):
 @_jit
 def _dot(x, wt, b, out):
     """out = x @ wt.T + b for x [I], wt [J, I] (the weights transposed), b [J]: each output
-    one dot product over contiguous memory, which LLVM vectorizes; for dense inputs, where
-    `_affine`'s updates of every output for each input are bound by its stores (1.5-2x
-    slower at the sizes of these networks)."""
-    for j in range(out.shape[0]):
+    one dot product over contiguous memory, which LLVM vectorizes, four outputs at a time so
+    that each load of x serves four rows; for dense inputs, where `_affine`'s updates of
+    every output for each input are bound by its stores (1.5-2x slower at the sizes of these
+    networks)."""
+    n, rest = x.shape[0], out.shape[0] - out.shape[0] % 4
+    for j in range(0, rest, 4):
+        s0, s1, s2, s3 = b[j], b[j + 1], b[j + 2], b[j + 3]
+        for i in range(n):
+            xi = x[i]
+            s0 += xi * wt[j, i]
+            s1 += xi * wt[j + 1, i]
+            s2 += xi * wt[j + 2, i]
+            s3 += xi * wt[j + 3, i]
+        out[j], out[j + 1], out[j + 2], out[j + 3] = s0, s1, s2, s3
+    for j in range(rest, out.shape[0]):
         s = b[j]
-        for i in range(x.shape[0]):
+        for i in range(n):
             s += x[i] * wt[j, i]
         out[j] = s
 
@@ -82,6 +93,50 @@ def _relu(v):
     for j in range(v.shape[0]):
         if v[j] < 0.0:
             v[j] = 0.0
+
+
+@_jit
+def _exp(v, bits):
+    """v <- exp(v) in place, for v [N] and int32 scratch bits [N]: Cephes' expf (range
+    reduction by ln 2 in two parts, a polynomial, 2^k from its exponent bits), within two
+    float32 epsilons of the exact value on [-87, 88] and clamped there. libm's scalar call
+    does not vectorize; this does, which makes the GRU's gates 4-5x faster."""
+    for j in range(v.shape[0]):
+        x = min(max(v[j], F32(-87.0)), F32(88.0))
+        k = np.floor(x * F32(1.44269504088896341) + F32(0.5))
+        r = x - k * F32(0.693359375) - k * F32(-2.12194440e-4)
+        p = F32(1.9875691500e-4)
+        p = p * r + F32(1.3981999507e-3)
+        p = p * r + F32(8.3334519073e-3)
+        p = p * r + F32(4.1665795894e-2)
+        p = p * r + F32(1.6666665459e-1)
+        p = p * r + F32(5.0000001201e-1)
+        v[j] = p * r * r + r + F32(1.0)
+        bits[j] = (np.int32(k) + np.int32(127)) << np.int32(23)
+    scale = bits.view(F32)
+    for j in range(v.shape[0]):
+        v[j] *= scale[j]
+
+
+@_jit
+def _gru_gates(gi, gh, h, new, scratch, bits):
+    """new = GRU(h) from the input's and the hidden state's gate pre-activations gi, gh [3H]
+    (torch's gate order r, z, n), the sigmoids and the tanh (1 - 2 / (e^2x + 1)) through
+    `_exp`; scratch [3H] and bits [2H] are its work space."""
+    hid = h.shape[0]
+    e = scratch[: 2 * hid]
+    for j in range(2 * hid):
+        e[j] = -(gi[j] + gh[j])
+    _exp(e, bits[: 2 * hid])
+    t = scratch[2 * hid :]
+    for j in range(hid):
+        r = F32(1.0) / (F32(1.0) + e[j])
+        t[j] = F32(2.0) * (gi[2 * hid + j] + r * gh[2 * hid + j])
+    _exp(t, bits[:hid])
+    for j in range(hid):
+        z = F32(1.0) / (F32(1.0) + e[hid + j])
+        n = F32(1.0) - F32(2.0) / (t[j] + F32(1.0))
+        new[j] = n + z * (h[j] - n)
 
 
 @_jit(inline="always")
@@ -200,7 +255,6 @@ def _network(x, h, out_h, wf, wt, wi, it):
     g_, n_, e = grid.shape[0], grid.shape[1], t_w2.shape[2]
     own_x = np.empty(own_index.shape[0], F32)
     tokens = np.zeros((g_, n_, e), F32)
-    present = np.zeros((g_, n_), np.bool_)
     hidden_t = np.empty(e, F32)
     own = np.empty(e, F32)
     a_ = attend.shape[0]
@@ -212,15 +266,23 @@ def _network(x, h, out_h, wf, wt, wi, it):
         ordered_tokens += counts[g]
     concat = np.empty(e * (1 + 2 * a_ + ordered_tokens), F32)
     logits = np.empty(n_, F32)
+    # Each group's present tokens, listed once for every member: the loops below run over
+    # them alone, without a branch per token.
+    seen = np.zeros((g_, n_), np.int64)
+    n_seen = np.zeros(g_, np.int64)
     if entity:
         _fill(x, grid, raw_dst, raw_src, counts, features, related, uav_g, clip, square)
         for k in range(own_index.shape[0]):
             own_x[k] = x[own_index[k]]
         for g in range(g_):
             for i in range(n_):
-                present[g, i] = grid[g, i, 0] > 0
+                if grid[g, i, 0] > 0:
+                    seen[g, n_seen[g]] = i
+                    n_seen[g] += 1
     gi = np.empty(3 * hid, F32)
     gh = np.empty(3 * hid, F32)
+    gates = np.empty(3 * hid, F32)
+    bits = np.empty(2 * hid, np.int32)
     q = np.empty(a0, F32)
     # The heads' scratch, made once for every member.
     weighted = np.zeros(2, F32)
@@ -231,6 +293,14 @@ def _network(x, h, out_h, wf, wt, wi, it):
     base_u = np.empty(e2, F32)
     hidden_u = np.empty(e2, F32)
     out_u = np.empty(levels, F32)
+    # Toward a token: its offset over its softened distance, the same for every member.
+    heading = np.zeros((g_, n_, 2), F32)
+    if toward:
+        for g in range(g_):
+            for k in range(n_seen[g]):
+                i = seen[g, k]
+                inv = F32(1.0) / np.sqrt(square[g, i] + reach2)
+                heading[g, i, 0], heading[g, i, 1] = grid[g, i, 1] * inv, grid[g, i, 2] * inv
     for m in range(m_):
         if not entity:
             _affine(x, w_in[m], b_in[m, 0], emb)
@@ -241,46 +311,47 @@ def _network(x, h, out_h, wf, wt, wi, it):
             for g in range(g_):
                 w1, b1, w2, b2 = t_w1[m, g], t_b1[m, g, 0], t_w2[m, g], t_b2[m, g, 0]
                 rows, out = grid[g], tokens[g]
-                for i in range(n_):
-                    if present[g, i]:
-                        _dot(rows[i], w1, b1, hidden_t)
-                        _relu(hidden_t)
-                        _dot(hidden_t, w2, b2, out[i])
-                    else:
-                        out[i, :] = 0.0
+                for k in range(n_seen[g]):  # an absent token's row stays zeros
+                    i = seen[g, k]
+                    _dot(rows[i], w1, b1, hidden_t)
+                    _relu(hidden_t)
+                    _dot(hidden_t, w2, b2, out[i])
             concat[:e] = own
             at = e
             if a_:
                 _dot(own, w_q[m], b_q[m, 0], query)
             for a in range(a_):
                 g = attend[a]
+                k_, rows_g, tok = n_seen[g], seen[g], tokens[g]
                 for head in range(heads):
+                    lo = head * d
                     top = F32(-1e30)
-                    for i in range(n_):
-                        if present[g, i]:
-                            s = F32(0.0)
-                            for c in range(head * d, head * d + d):
-                                s += tokens[g, i, c] * query[a * e + c]
-                            logits[i] = s
-                            top = max(top, s)
-                    total = F32(0.0)
-                    for i in range(n_):
-                        if present[g, i]:
-                            logits[i] = np.exp(logits[i] - top)
-                            total += logits[i]
-                    total = max(total, F32(1.0))
-                    for c in range(head * d, head * d + d):
+                    for k in range(k_):
                         s = F32(0.0)
-                        for i in range(n_):
-                            if present[g, i]:
-                                s += logits[i] / total * tokens[g, i, c]
-                        concat[at + a * e + c] = s
-                for c in range(e):
-                    peak = F32(-np.inf)
-                    for i in range(n_):
-                        if present[g, i]:
-                            peak = max(peak, tokens[g, i, c])
-                    concat[at + (a_ + a) * e + c] = peak if peak > -np.inf else F32(0.0)
+                        for c in range(lo, lo + d):
+                            s += tok[rows_g[k], c] * query[a * e + c]
+                        logits[k] = s
+                        top = max(top, s)
+                    total = F32(0.0)
+                    for k in range(k_):
+                        logits[k] = np.exp(logits[k] - top)
+                        total += logits[k]
+                    total = max(total, F32(1.0))
+                    pooled = concat[at + a * e + lo : at + a * e + lo + d]
+                    pooled[:] = 0.0
+                    for k in range(k_):  # each c's sum in the tokens' order, as before
+                        wk, row = logits[k] / total, tok[rows_g[k]]
+                        for c in range(d):
+                            pooled[c] += wk * row[lo + c]
+                peak = concat[at + (a_ + a) * e : at + (a_ + a + 1) * e]
+                if k_ == 0:
+                    peak[:] = 0.0
+                else:
+                    peak[:] = tok[rows_g[0]]
+                    for k in range(1, k_):
+                        row = tok[rows_g[k]]
+                        for c in range(e):
+                            peak[c] = max(peak[c], row[c])
             at += 2 * a_ * e
             for g in ordered:
                 for i in range(counts[g]):
@@ -291,16 +362,11 @@ def _network(x, h, out_h, wf, wt, wi, it):
             else:
                 _dot(concat, w_emb[m], b_emb[m, 0], emb)
             _relu(emb)
-        # GRU (torch's gate order r, z, n).
         hm = h[m, 0]
         _dot(emb, w_ih[m], b_ih[m, 0], gi)
         _dot(hm, w_hh[m], b_hh[m, 0], gh)
         new = out_h[m, 0]
-        for j in range(hid):
-            r = F32(1.0) / (F32(1.0) + np.exp(-(gi[j] + gh[j])))
-            z = F32(1.0) / (F32(1.0) + np.exp(-(gi[hid + j] + gh[hid + j])))
-            nn = np.tanh(gi[2 * hid + j] + r * gh[2 * hid + j])
-            new[j] = nn + z * (hm[j] - nn)
+        _gru_gates(gi, gh, hm, new, gates, bits)
         _dot(new, w_out[m], b_out[m, 0], q)
         if toward:
             weighted[:] = 0.0
@@ -309,16 +375,15 @@ def _network(x, h, out_h, wf, wt, wi, it):
                 g = attend[a]
                 keys, w, wo = tokens[g], tw_token[m, a], tw_out[m, a]
                 base = from_x[a * e_t : (a + 1) * e_t]
-                for i in range(grid.shape[1]):
-                    if present[g, i]:
-                        _dot(keys[i], w, base, hid_t)
-                        _relu(hid_t)
-                        wgt = tb_out[m, a, 0, 0]
-                        for c in range(e_t):
-                            wgt += hid_t[c] * wo[c, 0]
-                        scale = wgt / np.sqrt(square[g, i] + reach2)
-                        weighted[0] += scale * grid[g, i, 1]
-                        weighted[1] += scale * grid[g, i, 2]
+                for k in range(n_seen[g]):
+                    i = seen[g, k]
+                    _dot(keys[i], w, base, hid_t)
+                    _relu(hid_t)
+                    wgt = tb_out[m, a, 0, 0]
+                    for c in range(e_t):
+                        wgt += hid_t[c] * wo[c, 0]
+                    weighted[0] += wgt * heading[g, i, 0]
+                    weighted[1] += wgt * heading[g, i, 1]
             if spot:
                 tx, ty = x[spot_index[0]], x[spot_index[1]]
                 norm = np.sqrt(tx * tx + ty * ty + reach2)

@@ -53,3 +53,16 @@ def test_an_agents_memory_starts_again_at_each_reset(tiny):
             agent.played(int(uav[0, 0]))
             fresh.played(int(uav[0, 0]))
             out = env.step(uav, user)
+
+
+def test_the_vectorized_exp_is_libms_within_float32_rounding():
+    # Over the range it serves (and clamped to [-87, 88] outside it, where the GRU's gates
+    # are 0 or 1 either way), against float64's exp.
+    x = np.concatenate([np.linspace(-87, 88, 20_001), [0.0, 1e-8, -1e-8]]).astype(np.float32)
+    v, bits = x.copy(), np.empty(x.shape, np.int32)
+    compiled._exp(v, bits)
+    exact = np.exp(x.astype(np.float64))
+    assert np.abs(v / exact - 1).max() < 2 * np.finfo(np.float32).eps
+    far = np.array([-200.0, 200.0], np.float32)
+    compiled._exp(far, np.empty(2, np.int32))
+    assert far == pytest.approx(np.exp([-87.0, 88.0]), rel=1e-6)
