@@ -339,7 +339,7 @@ def _network(x, h, out_h, wf, wt, wi, it):
                     total = max(total, F32(1.0))
                     pooled = concat[at + a * e + lo : at + a * e + lo + d]
                     pooled[:] = 0.0
-                    for k in range(k_):  # each c's sum in the tokens' order, as before
+                    for k in range(k_):  # each c summed over the tokens in their order
                         wk, row = logits[k] / total, tok[rows_g[k]]
                         for c in range(d):
                             pooled[c] += wk * row[lo + c]
