@@ -7,7 +7,7 @@ with `--num-envs K` beside it when given (updates per collection scaled to keep 
 recipe's updates per episode). Prints one JSON object.
 
     python benchmarks/train_throughput.py [--config configs/hc_qmix_tapc_paper.yaml]
-        [--updates 10] [--seconds 180] [--num-envs 32] [--device cpu]
+        [--updates 10] [--seconds 180] [--num-envs 32] [--device cpu] [--compile]
 """
 
 from __future__ import annotations
@@ -40,10 +40,20 @@ def collection(recipe: dict, num_envs: int, **settings) -> float:
     return 2 * num_envs * trainer.scenario.horizon / (time.perf_counter() - start)
 
 
-def updates(recipe: dict, count: int, **settings) -> dict:
-    """Seconds per update of the recipe's batch, and the slots in the loss per second."""
+def updates(recipe: dict, count: int, compiled: bool = False, **settings) -> dict:
+    """Seconds per update of the recipe's batch, and the slots in the loss per second; with
+    `compiled`, the online and target agents' forward through `torch.compile`, and the
+    seconds its first two updates took (the compilation)."""
     trainer = trainer_for(recipe, 32, **settings)
     trainer.collect()
+    out = {}
+    if compiled:
+        for agents in (trainer.learner.agents, trainer.learner.target_agents):
+            for net in agents.values():
+                net.forward = torch.compile(net.forward, dynamic=False)
+        start = time.perf_counter()
+        trainer.learner.train_step(trainer.sample())
+        out["compile_s"] = round(time.perf_counter() - start, 1)
     trainer.learner.train_step(trainer.sample())  # warm-up
     start = time.perf_counter()
     trained = 0.0
@@ -52,7 +62,7 @@ def updates(recipe: dict, count: int, **settings) -> dict:
         trained += float(batch.trained.sum())
         trainer.learner.train_step(batch)
     seconds = (time.perf_counter() - start) / count
-    return {
+    return out | {
         "seconds_per_update": round(seconds, 4),
         "updates_per_s": round(1 / seconds, 2),
         "loss_slots_per_update": round(trained / count),
@@ -87,6 +97,9 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=180.0, help="0: no breakdown")
     parser.add_argument("--num-envs", type=int, help="a second breakdown with K episodes")
     parser.add_argument("--device", default="cpu", help="torch device: cpu, cuda, cuda:N")
+    parser.add_argument(
+        "--compile", action="store_true", help="also the update with torch.compile'd agents"
+    )
     args = parser.parse_args()
     recipe = load_recipe(args.config)
     result: dict = {"config": args.config, "device": args.device}
@@ -112,6 +125,11 @@ def main() -> None:
     result["recipe_updates"] = own
     result["whole_episode_updates"] = whole
     result["updates_per_s_ratio"] = round(own["updates_per_s"] / whole["updates_per_s"], 2)
+    if args.compile:
+        fused = updates(recipe, args.updates, compiled=True, device=args.device)
+        result["compiled_recipe_updates"] = fused
+        ratio = own["seconds_per_update"] / fused["seconds_per_update"]
+        result["compiled_speedup"] = round(ratio, 2)
     result["threads"] = torch.get_num_threads()  # the recipe's, once a trainer has set it
     print(json.dumps(result, indent=2))
 
