@@ -4,7 +4,8 @@ windows with burn-in, `chunk_slots`) and for updates on whole episodes (the pape
 where a training second goes: the recipe trained for `--seconds` with the trainer's own
 stopwatch (collect, sample, update, average, validate; the rest is logging and checkpoints),
 with `--num-envs K` beside it when given (updates per collection scaled to keep the
-recipe's updates per episode). Prints one JSON object.
+recipe's updates per episode), and with `--compile` the update with the agents through
+`torch.compile` beside it. Prints one JSON object.
 
     python benchmarks/train_throughput.py [--config configs/hc_qmix_tapc_paper.yaml]
         [--updates 10] [--seconds 180] [--num-envs 32] [--device cpu] [--compile]
@@ -43,7 +44,7 @@ def collection(recipe: dict, num_envs: int, **settings) -> float:
 def updates(recipe: dict, count: int, compiled: bool = False, **settings) -> dict:
     """Seconds per update of the recipe's batch, and the slots in the loss per second; with
     `compiled`, the online and target agents' forward through `torch.compile`, and the
-    seconds its first two updates took (the compilation)."""
+    seconds its first update took (the compilation, `compile_s`)."""
     trainer = trainer_for(recipe, 32, **settings)
     trainer.collect()
     out = {}
