@@ -1,0 +1,109 @@
+"""Which side of one slot's bound is loose: the interference-aware slot bound
+(`solvers.bound.interference_slot_bound`, every slot once the UAVs can reach every GU) beside
+the best slot found that a plan can fly there: a UAV right above each served GU, powers on a
+ladder, the served set grown greedily and then improved by swaps (a lower bound on the slot's
+optimum, so the two bracket it). Where they are far apart the bound, not the plans, holds most
+of a certified gap. Prints one JSON object.
+
+    python benchmarks/slot_sides.py [--scenarios scenarios/u8m16.yaml ...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import numpy as np
+
+from env import Scenario, load_scenario
+from solvers.bound import _snr_gain, interference_slot_bound
+from solvers.fairness_bound import HOVER_LEVELS
+
+PASSES = 3  # rounds of coordinate ascent over each GU's power
+
+
+def hover_rate(own: float, cross: np.ndarray, served: list[int], power: np.ndarray) -> float:
+    """Sum rate (bit/s/Hz) with a UAV right above each served GU: GU j's interference at the
+    UAV over GU i is `cross[i, j]` times its power."""
+    between = cross[np.ix_(served, served)]
+    return float(np.log2(1.0 + power * own / (1.0 + between @ power)).sum())
+
+
+def best_powers(own: float, cross: np.ndarray, served: list[int]) -> tuple[float, np.ndarray]:
+    """Coordinate ascent over `HOVER_LEVELS` from full power: (sum rate, powers)."""
+    power = np.ones(len(served))
+    best = hover_rate(own, cross, served, power)
+    for _ in range(PASSES):
+        for i in range(len(served)):
+            for level in HOVER_LEVELS:
+                trial = power.copy()
+                trial[i] = level
+                value = hover_rate(own, cross, served, trial)
+                if value > best:
+                    best, power = value, trial
+    return best, power
+
+
+def best_hover_slot(scenario: Scenario) -> tuple[float, list[int]]:
+    """The best hovering slot found (bit/s/Hz, its served GUs): GUs added one at a time while
+    the sum rate grows (up to one per UAV), then single swaps until none helps."""
+    _, users = scenario.layout()
+    pair = np.linalg.norm(users[:, None, :] - users[None, :, :], axis=-1)
+    own, cross = float(_snr_gain(scenario, 0.0)), _snr_gain(scenario, pair)
+    np.fill_diagonal(cross, 0.0)
+    everyone = range(scenario.num_users)
+    served: list[int] = []
+    value = 0.0
+    while len(served) < scenario.num_uavs:
+        grown = max(
+            (best_powers(own, cross, served + [m])[0], m) for m in everyone if m not in served
+        )
+        if grown[0] <= value:
+            break
+        value, served = grown[0], served + [grown[1]]
+    improved = True
+    while improved:
+        improved = False
+        for i in range(len(served)):
+            for m in everyone:
+                if m in served:
+                    continue
+                trial = served[:i] + [m] + served[i + 1 :]
+                found = best_powers(own, cross, trial)[0]
+                if found > value * (1.0 + 1e-9):
+                    value, served, improved = found, trial, True
+    return value, sorted(served)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--scenarios",
+        nargs="+",
+        default=["scenarios/paper.yaml", "scenarios/u8m16.yaml", "scenarios/u6m20.yaml"],
+    )
+    args = parser.parse_args()
+    rows = []
+    for path in args.scenarios:
+        scenario = load_scenario(path)
+        unit = scenario.bandwidth / 1e6
+        start = time.perf_counter()
+        found = interference_slot_bound(scenario)
+        bound_s = time.perf_counter() - start
+        hover, served = best_hover_slot(scenario)
+        row = {"scenario": path, "seed": scenario.seed}
+        if found is not None:
+            row |= {"slot_bound_mbps": round(found[0] / 1e6, 1), "sets_of": found[1]}
+            row["bound_over_hover"] = round(found[0] / 1e6 / (hover * unit), 3)
+        row |= {
+            "bound_s": round(bound_s, 1),
+            "hover_slot_mbps": round(hover * unit, 1),
+            "hover_served": served,
+        }
+        rows.append(row)
+    print(json.dumps({"rows": rows}, indent=2))
+
+
+if __name__ == "__main__":
+    main()
