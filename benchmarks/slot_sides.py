@@ -17,32 +17,25 @@ import time
 import numpy as np
 
 from env import Scenario, load_scenario
-from solvers.bound import _snr_gain, interference_slot_bound
+from solvers.bound import _hover_values, _snr_gain, interference_slot_bound
 from solvers.fairness_bound import HOVER_LEVELS
 
 PASSES = 3  # rounds of coordinate ascent over each GU's power
 
 
-def hover_rate(own: float, cross: np.ndarray, served: list[int], power: np.ndarray) -> float:
-    """Sum rate (bit/s/Hz) with a UAV right above each served GU: GU j's interference at the
-    UAV over GU i is `cross[i, j]` times its power."""
-    between = cross[np.ix_(served, served)]
-    return float(np.log2(1.0 + power * own / (1.0 + between @ power)).sum())
-
-
-def best_powers(own: float, cross: np.ndarray, served: list[int]) -> tuple[float, np.ndarray]:
-    """Coordinate ascent over `HOVER_LEVELS` from full power: (sum rate, powers)."""
-    power = np.ones(len(served))
-    best = hover_rate(own, cross, served, power)
+def best_powers(own: float, cross: np.ndarray, served: list[int]) -> float:
+    """The sum rate (bit/s/Hz) of coordinate ascent over `HOVER_LEVELS` from full power, a UAV
+    right above each served GU (`solvers.bound._hover_values`, every level of one GU at once)."""
+    k, levels = len(served), np.array(HOVER_LEVELS)
+    own_s, cross_s = np.full((1, k), own), cross[np.ix_(served, served)][None]
+    weight, one_set = np.ones((1, k)), np.zeros(len(levels), np.int64)
+    power = np.ones(k)
     for _ in range(PASSES):
-        for i in range(len(served)):
-            for level in HOVER_LEVELS:
-                trial = power.copy()
-                trial[i] = level
-                value = hover_rate(own, cross, served, trial)
-                if value > best:
-                    best, power = value, trial
-    return best, power
+        for i in range(k):
+            trials = np.tile(power, (len(levels), 1))
+            trials[:, i] = levels
+            power = trials[_hover_values(own_s, cross_s, weight, one_set, trials).argmax()]
+    return float(_hover_values(own_s, cross_s, weight, one_set[:1], power[None])[0])
 
 
 def best_hover_slot(scenario: Scenario) -> tuple[float, list[int]]:
@@ -56,9 +49,7 @@ def best_hover_slot(scenario: Scenario) -> tuple[float, list[int]]:
     served: list[int] = []
     value = 0.0
     while len(served) < scenario.num_uavs:
-        grown = max(
-            (best_powers(own, cross, served + [m])[0], m) for m in everyone if m not in served
-        )
+        grown = max((best_powers(own, cross, served + [m]), m) for m in everyone if m not in served)
         if grown[0] <= value:
             break
         value, served = grown[0], served + [grown[1]]
@@ -70,7 +61,7 @@ def best_hover_slot(scenario: Scenario) -> tuple[float, list[int]]:
                 if m in served:
                     continue
                 trial = served[:i] + [m] + served[i + 1 :]
-                found = best_powers(own, cross, trial)[0]
+                found = best_powers(own, cross, trial)
                 if found > value * (1.0 + 1e-9):
                     value, served, improved = found, trial, True
     return value, sorted(served)
@@ -92,15 +83,12 @@ def main() -> None:
         found = interference_slot_bound(scenario)
         bound_s = time.perf_counter() - start
         hover, served = best_hover_slot(scenario)
-        row = {"scenario": path, "seed": scenario.seed}
+        row = {"scenario": path, "seed": scenario.seed, "bound_s": round(bound_s, 1)}
+        row |= {"hover_slot_mbps": round(hover * unit, 1), "hover_served": served}
         if found is not None:
-            row |= {"slot_bound_mbps": round(found[0] / 1e6, 1), "sets_of": found[1]}
-            row["bound_over_hover"] = round(found[0] / 1e6 / (hover * unit), 3)
-        row |= {
-            "bound_s": round(bound_s, 1),
-            "hover_slot_mbps": round(hover * unit, 1),
-            "hover_served": served,
-        }
+            bound = found[0] / 1e6
+            row |= {"slot_bound_mbps": round(bound, 1), "sets_of": found[1]}
+            row["bound_over_hover"] = round(bound / (hover * unit), 3)
         rows.append(row)
     print(json.dumps({"rows": rows}, indent=2))
 
